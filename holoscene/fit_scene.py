@@ -26,10 +26,10 @@ import torch
 
 from holoscene.camera import Intrinsics
 from holoscene.losses import scene as LS
-from holoscene.scene.boxes import box_corners_world, world_to_cam
+from holoscene.scene.boxes import box_corners_world, place_points, world_to_cam
 from holoscene.scene.init import SceneInit
 from holoscene.scene.sdf import DEFAULT_RESOLUTION, load_or_build, stack_grids
-from holoscene.scene.templates import Template
+from holoscene.scene.templates import Template, stack_outlines
 
 logger = logging.getLogger(__name__)
 
@@ -47,7 +47,12 @@ class SceneFitConfig:
     reprojection_beta_px: float = 4.0  #: SmoothL1 threshold (px): quadratic below, L1 above
     object_penetration: float = 0.1  #: lambda2
     size_prior: float = 100.0      #: ours, see the module docstring
-    optimise_camera: bool = True
+    optimise_camera: bool = False  #: off: the floor solve of the initialisation set the camera
+    #: keep every box standing on the floor (its centre height follows its size after each step).
+    #: Ours: the paper's Stage I has no floor, but its boxes come from a network; ours come from
+    #: the joint floor solve (holoscene.scene.floor_solve), and without the floor the size prior
+    #: slides each box back along its ray to the depth of its prior size.
+    objects_on_floor: bool = True
     penetration_cells: int = 8     #: cells per axis of each object's penetration grid
     sdf_resolution: int = DEFAULT_RESOLUTION
 
@@ -62,6 +67,7 @@ class SceneState:
         centre (O, 3), log_size (O, 3), yaw (O,): boxes, world frame.
         pitch, roll, floor_y: scalars. layout_centre, layout_size: (3,).
         prior_size: (O, 3) size priors. grids: (O, 4, R, R, R); half_extent: float.
+        outline: (O, P, 3) each template's hull vertices (unit cube), for the box reprojection.
         cells: (C, 3) unit-cube cell centres; cell_weight: (O, C) inside-own-mesh mask.
         boxes_2d: (O, 4) detected boxes (px).
     """
@@ -80,6 +86,7 @@ class SceneState:
         self.prior_size = torch.tensor(prior_size, dtype=f32).reshape(-1, 3)
         self.boxes_2d = torch.tensor(boxes_2d, dtype=f32).reshape(-1, 4)
         self.templates = list(templates)
+        self.outline = torch.tensor(stack_outlines(self.templates), dtype=f32)
         self.cells = LS.cell_lattice(cells_per_axis)
         if templates:
             grids = [load_or_build(t, resolution) for t in templates]
@@ -101,6 +108,11 @@ class SceneState:
         """(O, 8, 3) box corners in the camera frame."""
         return world_to_cam(box_corners_world(self.centre, self.size(), self.yaw), self.pitch, self.roll)
 
+    def outline_cam(self) -> torch.Tensor:
+        """(O, P, 3) the placed templates' outline points in the camera frame (their projections
+        bound each object's image box)."""
+        return world_to_cam(place_points(self.outline, self.centre, self.size(), self.yaw), self.pitch, self.roll)
+
     def detached_copy(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k).detach().numpy().copy() for k in
                 ("centre", "log_size", "yaw", "pitch", "roll", "floor_y", "layout_centre", "layout_size")}
@@ -117,7 +129,7 @@ def _inside_mask(values: np.ndarray, half_extent: float, cells: torch.Tensor) ->
 def scene_losses(state: SceneState, intr: Intrinsics, beta_px: float) -> dict[str, torch.Tensor]:
     """The Stage I terms (unweighted), each a scalar tensor; ``beta_px``: the SmoothL1 threshold."""
     size = state.size()
-    out = {"reprojection": LS.box_reprojection(state.corners_cam(), state.boxes_2d, intr, beta_px)}
+    out = {"reprojection": LS.box_reprojection(state.outline_cam(), state.boxes_2d, intr, beta_px)}
     out["object_penetration"] = LS.object_penetration(state.cells, state.cell_weight, state.grids,
                                                       state.half_extent, state.centre, size, state.yaw)
     ratio = state.log_size - state.prior_size.log()
@@ -156,6 +168,9 @@ def fit_scene_stage1(state: SceneState, intr: Intrinsics, config: SceneFitConfig
         loss = weighted_sum(scene_losses(state, intr, config.reprojection_beta_px), weights)
         loss.backward()
         opt.step()
+        if config.objects_on_floor:
+            with torch.no_grad():
+                state.centre[:, 1] = state.floor_y + state.size()[:, 1] / 2
     for p in leaves:
         p.requires_grad_(False)
     with torch.no_grad():

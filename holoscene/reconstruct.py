@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from holoscene.body.keypoints import NAMES as KEYPOINT_NAMES
-from holoscene.body.model import BodyModel, BodyParams
+from holoscene.body.model import BodyModel, BodyParams, root_up
 from holoscene.camera import Intrinsics, floor_in_camera, world_from_cam
 from holoscene.fit_body import BodyFitConfig, BodyFitResult, PersonFit, fit_people
 from holoscene.fit_joint import BodyTerms, JointFitConfig, fit_joint
@@ -34,7 +34,7 @@ from holoscene.io import Detections
 from holoscene.scene.boxes import box_corners_world
 from holoscene.scene.categories import resolve_category
 from holoscene.scene.init import SceneInit, SceneInitConfig, initialise_scene, layout_around
-from holoscene.scene.templates import Template, load_library, templates_for
+from holoscene.scene.templates import Template, load_library, stack_outlines, templates_for
 
 logger = logging.getLogger(__name__)
 Progress = Callable[[str, float], None]
@@ -116,7 +116,8 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
     if fit is not None and model is not None:
         soles = fit.vertices[model.region_vertex_ids("soles").numpy()]
     init = initialise_scene(boxes, sizes, detections.intrinsics, None if fit is None else fit.vertices,
-                            None if fit is None else fit.keypoints3d, soles, config.init)
+                            None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
+                            None if fit is None or model is None else root_up(model, fit.params))
     state = SceneState(init, sizes, templates, boxes, config.stage1.sdf_resolution,
                        config.stage1.penetration_cells)
     return state, [c.name for c in cats], templates

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 
 
@@ -158,3 +159,25 @@ def axis_angle_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
     k = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1).reshape(*rotvec.shape[:-1], 3, 3)
     eye = torch.eye(3, dtype=rotvec.dtype, device=rotvec.device).expand_as(k)
     return eye + a[..., None] * k + b[..., None] * (k @ k)
+
+
+def root_up(model: BodyModel, params: BodyParams) -> np.ndarray:
+    """(3,) unit up axis of the body's root frame in the camera frame (batch entry 0).
+
+    The rest frame's up is the ankle-to-shoulder direction of the ``"standing"`` mode at zero root
+    orientation (with the body's shape); the root orientation turns it. For a body that does not
+    stand (sitting, crouching) this is a better guess of the world's up than its hip-to-shoulder
+    axis, whose lean the pose prior does not hold to a mode.
+    """
+    from holoscene.body.keypoints import INDEX
+
+    rest = BodyParams(global_orient=torch.zeros(1, 3), transl=torch.zeros(1, 3),
+                      body_pose=model.modes["standing"][None].to(torch.float32),
+                      shape=params.shape[:1].detach().to(torch.float32))
+    with torch.no_grad():
+        kp = model(rest).keypoints[0].double()
+        rot = axis_angle_to_matrix(params.global_orient[0].detach().double())
+    up = (kp[INDEX["left_shoulder"]] + kp[INDEX["right_shoulder"]] - kp[INDEX["left_ankle"]]
+          - kp[INDEX["right_ankle"]])
+    up = rot @ (up / up.norm())
+    return up.numpy()

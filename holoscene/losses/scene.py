@@ -16,7 +16,7 @@ from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 
 
 def projected_boxes(corners_cam: torch.Tensor, intr: Intrinsics) -> torch.Tensor:
-    """(O, 4) image boxes (x1, y1, x2, y2) enclosing the projected (O, 8, 3) corners, clipped
+    """(O, 4) image boxes (x1, y1, x2, y2) enclosing the projected (O, P, 3) points, clipped
     to the image (a detector's box is clipped too)."""
     uv = project(corners_cam, intr)
     lo, hi = uv.min(dim=1).values, uv.max(dim=1).values
@@ -30,7 +30,8 @@ def box_reprojection(corners_cam: torch.Tensor, boxes_2d: torch.Tensor, intr: In
     """L_J^scene: mean over objects of SmoothL1(projected 3D box, detected 2D box).
 
     Args:
-        corners_cam: (O, 8, 3) box corners in the camera frame (metres).
+        corners_cam: (O, P, 3) points bounding each object in the camera frame (metres): the 8
+            box corners, or the placed template's outline (its hull's vertices).
         boxes_2d: (O, 4) detected boxes (x1, y1, x2, y2), pixels.
         intr: intrinsics.
         beta_px: SmoothL1 threshold (pixels): squared below, L1 above.
@@ -38,8 +39,8 @@ def box_reprojection(corners_cam: torch.Tensor, boxes_2d: torch.Tensor, intr: In
     Returns:
         scalar: sum over the 4 coordinates, mean over objects (pixels); 0 when O = 0.
     """
-    if corners_cam.dim() != 3 or corners_cam.shape[1:] != (8, 3):
-        raise ValueError(f"corners_cam must be (O, 8, 3), got {tuple(corners_cam.shape)}")
+    if corners_cam.dim() != 3 or corners_cam.shape[-1] != 3:
+        raise ValueError(f"corners_cam must be (O, P, 3), got {tuple(corners_cam.shape)}")
     if boxes_2d.shape != (corners_cam.shape[0], 4):
         raise ValueError(f"boxes_2d must be ({corners_cam.shape[0]}, 4), got {tuple(boxes_2d.shape)}")
     if corners_cam.shape[0] == 0:

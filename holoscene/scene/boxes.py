@@ -18,10 +18,28 @@ _SIGNS = torch.tensor([[(k >> 0) & 1, (k >> 1) & 1, (k >> 2) & 1] for k in range
 BOTTOM = (0, 1, 4, 5)
 
 
+def unit_corners() -> torch.Tensor:
+    """(8, 3) the unit cube's corners in the order above."""
+    return _SIGNS.clone()
+
+
+def place_points(points_unit: torch.Tensor, centre: torch.Tensor, size: torch.Tensor,
+                 yaw: torch.Tensor) -> torch.Tensor:
+    """(O, P, 3) world points of per-object unit-cube points placed by the boxes.
+
+    Args:
+        points_unit: (O, P, 3) or (P, 3) (shared) points in the box's local unit cube.
+        centre, size: (O, 3); yaw: (O,).
+    """
+    pts = points_unit.to(size.dtype)
+    if pts.dim() == 2:
+        pts = pts[None].expand(size.shape[0], -1, -1)
+    return centre[:, None, :] + torch.einsum("oij,okj->oki", yaw_matrix(yaw), pts * size[:, None, :])
+
+
 def box_corners_world(centre: torch.Tensor, size: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     """(O, 8, 3) world corners of boxes given (O, 3) centres, (O, 3) sizes and (O,) yaws."""
-    local = _SIGNS.to(size.dtype)[None] * size[:, None, :]
-    return centre[:, None, :] + torch.einsum("oij,okj->oki", yaw_matrix(yaw), local)
+    return place_points(_SIGNS, centre, size, yaw)
 
 
 def world_to_cam(points_world: torch.Tensor, pitch: torch.Tensor | float,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -27,7 +27,8 @@ from scipy.optimize import least_squares
 
 from holoscene.camera import Intrinsics, backproject, pitch_roll_from_up, world_from_cam
 from holoscene.losses.scene import projected_boxes
-from holoscene.scene.boxes import box_corners_world, world_to_cam
+from holoscene.scene.boxes import box_corners_world, place_points, unit_corners, world_to_cam
+from holoscene.scene.floor_solve import CameraPrior, FloorSolveConfig, solve_on_floor
 
 logger = logging.getLogger(__name__)
 
@@ -49,6 +50,15 @@ class SceneInitConfig:
     seat_yaw_from_body: bool = True   #: a sitting body's seat faces where the body faces
     seat_min_height_m: float = 0.25   #: hips this far above the floor (and thighs flat) = sitting
     seat_max_distance_m: float = 0.6  #: the seat's centre within this of the hips (floor plan)
+    floor_solve: bool = True          #: finish with the joint camera + boxes-on-the-floor solve
+    floor: FloorSolveConfig = field(default_factory=FloorSolveConfig)
+    floor_rounds: int = 2             #: yaw pick <-> joint solve alternations
+    default_pitch_sigma: float = 0.15  #: floor solve: spread of the default pitch (radians) ...
+    default_roll_sigma: float = 0.05   #: ... and roll (photos are mostly level)
+    body_roll_sigma: float = 0.02      #: spread of a body's roll (its up axis in the image plane) ...
+    standing_pitch_sigma: float = 0.05  #: ... and of a standing body's pitch (ankles to shoulders) ...
+    seated_pitch_sigma: float = 0.07   #: ... and of another body's pitch (from its root frame)
+    yaw_prior_cost: float = 0.5       #: floor solve: cost per radian of |yaw| (ties: face the camera)
     room_height_m: float = 2.6
     layout_margin_m: float = 0.3
     standing_straightness: float = 0.9  #: |shoulder-ankle| / path length above which a body stands
@@ -75,11 +85,13 @@ class SceneInit:
 
 
 def solve_candidates(boxes_2d: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, intr: Intrinsics, pitch: float,
-                     roll: float, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+                     roll: float, iterations: int, outline: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """For every object and yaw candidate, the centre whose projected box best fits the 2D box.
 
     Args:
         boxes_2d: (O, 4) pixel boxes. sizes: (O, 3). yaws: (K,) candidates (radians).
+        outline: (O, P, 3) unit-cube points whose projections bound each object (a template's
+            hull, :func:`holoscene.scene.templates.stack_outlines`); None: the box corners.
 
     Returns:
         centres (O, K, 3) world metres and their SmoothL1 reprojection errors (O, K), pixels.
@@ -98,13 +110,14 @@ def solve_candidates(boxes_2d: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, 
     size_t = torch.tensor(np.repeat(sizes, k, axis=0), dtype=torch.float32)
     yaw_t = torch.tensor(np.tile(yaws, o), dtype=torch.float32)
     target = torch.tensor(np.repeat(boxes_2d, k, axis=0), dtype=torch.float32)
+    pts = unit_corners() if outline is None else torch.tensor(np.repeat(outline, k, axis=0), dtype=torch.float32)
     pitch_t, roll_t = torch.tensor(pitch, dtype=torch.float32), torch.tensor(roll, dtype=torch.float32)
 
     def centre() -> torch.Tensor:
         return ray * log_scale.exp() + offset
 
     def per_candidate() -> torch.Tensor:
-        corners = world_to_cam(box_corners_world(centre(), size_t, yaw_t), pitch_t, roll_t)
+        corners = world_to_cam(place_points(pts, centre(), size_t, yaw_t), pitch_t, roll_t)
         pred = projected_boxes(corners, intr)
         return torch.nn.functional.smooth_l1_loss(pred, target, reduction="none", beta=4.0).sum(dim=1)
 
@@ -121,10 +134,9 @@ def solve_candidates(boxes_2d: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, 
         return centre().view(o, k, 3).double().numpy(), per_candidate().view(o, k).double().numpy()
 
 
-def seat_from_body(centre: np.ndarray, yaw: np.ndarray, boxes_2d: np.ndarray, sizes: np.ndarray,
-                   intr: Intrinsics, pitch: float, roll: float, floor_y: float,
-                   keypoints_cam: np.ndarray, config: SceneInitConfig) -> tuple[np.ndarray, np.ndarray]:
-    """A sitting body's seat faces where the body faces: re-solve that object's box at that yaw.
+def body_seat(centre: np.ndarray, pitch: float, roll: float, floor_y: float, keypoints_cam: np.ndarray,
+              config: SceneInitConfig) -> tuple[int, float] | None:
+    """The object a sitting body sits on and the yaw it faces: (index, yaw) or None.
 
     The body sits when its hips are ``seat_min_height_m`` above the floor and its thighs are
     closer to horizontal than vertical; its seat is the object whose centre lies nearest the hip
@@ -132,15 +144,12 @@ def seat_from_body(centre: np.ndarray, yaw: np.ndarray, boxes_2d: np.ndarray, si
     2D, so without this a chair often faces the camera while its sitter faces sideways.
 
     Args:
-        centre (O, 3), yaw (O,): the solved boxes (world); keypoints_cam: (23, 3) the body.
-
-    Returns:
-        (centre, yaw) with the seat's entry replaced (copies).
+        centre: (O, 3) the boxes' centres (world); keypoints_cam: (23, 3) the body (camera).
     """
     from holoscene.body.keypoints import INDEX
 
     if not len(centre):
-        return centre, yaw
+        return None
     rot = world_from_cam(pitch, roll).numpy()
     kp = np.asarray(keypoints_cam, dtype=np.float64) @ rot.T  # world
     hips = 0.5 * (kp[INDEX["left_hip"]] + kp[INDEX["right_hip"]])
@@ -150,12 +159,30 @@ def seat_from_body(centre: np.ndarray, yaw: np.ndarray, boxes_2d: np.ndarray, si
     dist = np.hypot(centre[:, 0] - hips[0], centre[:, 2] - hips[2])
     seat = int(dist.argmin())
     if not sitting or dist[seat] > config.seat_max_distance_m:
-        return centre, yaw
+        return None
     left = kp[INDEX["left_hip"]] - kp[INDEX["right_hip"]]
     forward = np.cross(left, [0.0, 1.0, 0.0])  # body faces left x up (Anny: left = +x, up = +z, faces -y)
-    seat_yaw = math.atan2(forward[0], forward[2])  # the template's front is local +z
+    return seat, math.atan2(forward[0], forward[2])  # the template's front is local +z
+
+
+def seat_from_body(centre: np.ndarray, yaw: np.ndarray, boxes_2d: np.ndarray, sizes: np.ndarray,
+                   intr: Intrinsics, pitch: float, roll: float, floor_y: float,
+                   keypoints_cam: np.ndarray, config: SceneInitConfig,
+                   outline: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The boxes with a sitting body's seat (see :func:`body_seat`) re-solved at the body's yaw.
+
+    Args:
+        centre (O, 3), yaw (O,): the solved boxes (world); keypoints_cam: (23, 3) the body.
+
+    Returns:
+        (centre, yaw) with the seat's entry replaced (copies).
+    """
+    found = body_seat(centre, pitch, roll, floor_y, keypoints_cam, config)
+    if found is None:
+        return centre, yaw
+    seat, seat_yaw = found
     c, _ = solve_candidates(boxes_2d[seat:seat + 1], sizes[seat:seat + 1], np.array([seat_yaw]), intr, pitch,
-                            roll, config.centre_iterations)
+                            roll, config.centre_iterations, None if outline is None else outline[seat:seat + 1])
     centre, yaw = centre.copy(), yaw.copy()
     centre[seat], yaw[seat] = c[0, 0], seat_yaw
     logger.debug("seat %d: yaw %.2f from the sitting body", seat, seat_yaw)
@@ -163,7 +190,7 @@ def seat_from_body(centre: np.ndarray, yaw: np.ndarray, boxes_2d: np.ndarray, si
 
 
 def solve_boxes(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics, pitch: float, roll: float,
-                config: SceneInitConfig) -> tuple[np.ndarray, np.ndarray]:
+                config: SceneInitConfig, outline: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Box centres and yaws that best reproject onto the 2D boxes, sizes held at ``sizes``.
 
     A box's 2D extent (4 numbers) against its centre and yaw (4 unknowns) often has several
@@ -171,6 +198,7 @@ def solve_boxes(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics, pitch
 
     Args:
         boxes_2d: (O, 4) pixel boxes. sizes: (O, 3) full extents (metres). pitch, roll: camera.
+        outline: see :func:`solve_candidates`.
 
     Returns:
         centre (O, 3) world metres, yaw (O,) radians.
@@ -179,7 +207,7 @@ def solve_boxes(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics, pitch
     if o == 0:
         return np.zeros((0, 3)), np.zeros(0)
     yaws = -math.pi / 2 + math.pi * np.arange(k) / k
-    centres, err = solve_candidates(boxes_2d, sizes, yaws, intr, pitch, roll, config.centre_iterations)
+    centres, err = solve_candidates(boxes_2d, sizes, yaws, intr, pitch, roll, config.centre_iterations, outline)
     best = (err + config.yaw_prior_px * np.abs(yaws)[None]).argmin(axis=1)
     return centres[np.arange(o), best], yaws[best]
 
@@ -263,9 +291,45 @@ def layout_around(points_world: np.ndarray, floor_y: float, config: SceneInitCon
     return (lo + hi) / 2, hi - lo
 
 
+def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, pitch: float, roll: float,
+                    floor_y: float, priors: list[CameraPrior], foot: np.ndarray | None,
+                    keypoints_cam: np.ndarray | None, outline: np.ndarray | None, config: SceneInitConfig) -> tuple:
+    """Yaws by candidates on the floor (camera fixed), then the joint camera + boxes solve
+    (:func:`holoscene.scene.floor_solve.solve_on_floor`), ``floor_rounds`` times.
+
+    Returns:
+        centre (O, 3), size (O, 3), yaw (O,), pitch, roll, floor_y.
+    """
+    o, k = len(boxes_2d), config.yaw_candidates
+    yaws = -math.pi / 2 + math.pi * np.arange(k) / k
+    rows = np.arange(o)
+    for _ in range(max(1, config.floor_rounds)):
+        starts, _ = solve_candidates(boxes_2d, prior, yaws, intr, pitch, roll, config.centre_iterations, outline)
+        cand = solve_on_floor(np.repeat(boxes_2d, k, axis=0), np.repeat(prior, k, axis=0), np.tile(yaws, o),
+                              starts[..., [0, 2]].reshape(-1, 2), np.repeat(prior, k, axis=0), pitch, roll,
+                              floor_y, intr, False, [], None, config.floor,
+                              None if outline is None else np.repeat(outline, k, axis=0))
+        best = (cand.cost.reshape(o, k) + config.yaw_prior_cost * np.abs(yaws)[None]).argmin(axis=1)
+        pick = rows * k + best
+        yaw, xz, size = yaws[best], cand.centre[pick][:, [0, 2]], cand.size[pick]
+        if keypoints_cam is not None and config.seat_yaw_from_body:
+            found = body_seat(cand.centre[pick], pitch, roll, floor_y, keypoints_cam, config)
+            if found is not None:
+                i, seat_yaw = found
+                one = solve_on_floor(boxes_2d[i:i + 1], prior[i:i + 1], np.array([seat_yaw]), xz[i:i + 1],
+                                     size[i:i + 1], pitch, roll, floor_y, intr, False, [], None, config.floor,
+                                     None if outline is None else outline[i:i + 1])
+                yaw[i], xz[i], size[i] = seat_yaw, one.centre[0, [0, 2]], one.size[0]
+        sol = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, priors, foot,
+                             config.floor, outline)
+        pitch, roll, floor_y = sol.pitch, sol.roll, sol.floor_y
+    return sol.centre, sol.size, yaw, pitch, roll, floor_y
+
+
 def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                      body_vertices_cam: np.ndarray | None, body_keypoints_cam: np.ndarray | None,
-                     sole_points_cam: np.ndarray | None, config: SceneInitConfig) -> SceneInit:
+                     sole_points_cam: np.ndarray | None, config: SceneInitConfig,
+                     outline: np.ndarray | None = None, body_root_up_cam: np.ndarray | None = None) -> SceneInit:
     """Objects, floor, camera pitch/roll and layout from 2D boxes, size priors and an optional body.
 
     Args:
@@ -273,6 +337,10 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
         body_vertices_cam: (V, 3) the Stage I body (camera frame) or None.
         body_keypoints_cam: (23, 3) its 3D keypoints (camera frame) or None.
         sole_points_cam: (S, 3) points on the soles (camera frame) or None.
+        outline: (O, P, 3) unit-cube points bounding each object's image box (its template's hull,
+            :func:`holoscene.scene.templates.stack_outlines`); None: the box corners.
+        body_root_up_cam: (3,) the body's root-frame up (:func:`holoscene.body.model.root_up`):
+            the pitch prior of a body that does not stand (its torso leans), or None.
     """
     boxes_2d = np.asarray(boxes_2d, dtype=np.float64).reshape(-1, 4)
     sizes = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
@@ -285,7 +353,7 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
     pitch, roll = pitch_roll_from_up(body_up if body_up is not None and not len(boxes_2d) else default_up)
     floor_y = -1.5
     for _ in range(max(1, config.rounds)):
-        centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config)
+        centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config, outline)
         rot = world_from_cam(pitch, roll).numpy()
         pts = [(centre - np.array([0.0, 1.0, 0.0]) * sizes[:, 1:2] / 2) @ rot]  # object bottoms, camera frame
         weights = [np.ones(len(centre))]
@@ -295,10 +363,28 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
         pts_all, w_all = np.concatenate(pts), np.concatenate(weights)
         if len(pts_all) and w_all.sum() > 0:
             pitch, roll, floor_y = fit_floor(pts_all, w_all, priors, config)
-    centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config)
-    if body_keypoints_cam is not None and config.seat_yaw_from_body:
-        centre, yaw = seat_from_body(centre, yaw, boxes_2d, sizes, intr, pitch, roll, floor_y,
-                                     body_keypoints_cam, config)
+    foot = None
+    if sole_points_cam is not None:
+        foot = foot_point(sole_points_cam, body_up if body_up is not None else default_up)[0]
+    if config.floor_solve and len(boxes_2d):
+        cam_priors = [CameraPrior(config.default_pitch, config.default_roll, config.default_pitch_sigma,
+                                  config.default_roll_sigma)]
+        if body_up is not None:
+            bp, br = pitch_roll_from_up(body_up)
+            if is_standing(body_keypoints_cam, config.standing_straightness):
+                cam_priors.append(CameraPrior(bp, br, config.standing_pitch_sigma, config.body_roll_sigma))
+            else:
+                cam_priors.append(CameraPrior(bp, br, None, config.body_roll_sigma))
+                if body_root_up_cam is not None:
+                    rp, _ = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
+                    cam_priors.append(CameraPrior(rp, br, config.seated_pitch_sigma, None))
+        centre, sizes, yaw, pitch, roll, floor_y = _boxes_on_floor(
+            boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config)
+    else:
+        centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config, outline)
+        if body_keypoints_cam is not None and config.seat_yaw_from_body:
+            centre, yaw = seat_from_body(centre, yaw, boxes_2d, sizes, intr, pitch, roll, floor_y,
+                                         body_keypoints_cam, config, outline)
     everything = [box_corners_world(torch.tensor(centre), torch.tensor(sizes),
                                     torch.tensor(yaw)).numpy().reshape(-1, 3)]
     if body_vertices_cam is not None:

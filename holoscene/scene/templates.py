@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from pathlib import Path
 
 import manifold3d
@@ -51,6 +51,22 @@ class Template:
 
     def to_trimesh(self) -> trimesh.Trimesh:
         return trimesh.Trimesh(self.vertices.copy(), self.faces.copy(), process=False)
+
+    @cached_property
+    def outline(self) -> np.ndarray:
+        """(P, 3) the convex hull's vertices (unit cube): the points whose projections bound the
+        placed mesh's image box (8 to about 50 points for the built-in templates)."""
+        return np.asarray(self.to_trimesh().convex_hull.vertices, dtype=np.float64)
+
+
+def stack_outlines(templates: list[Template]) -> np.ndarray:
+    """(O, P, 3) the templates' outlines, each padded to the longest by repeating its first point
+    (a repeated point changes no image box)."""
+    if not templates:
+        return np.zeros((0, 8, 3))
+    longest = max(len(t.outline) for t in templates)
+    return np.stack([np.concatenate([t.outline, np.repeat(t.outline[:1], longest - len(t.outline), 0)])
+                     for t in templates])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -49,10 +49,12 @@ def test_yaw_of_a_small_square_piece_is_not_identifiable_from_its_box():
 
 def test_floor_and_camera_from_object_bottoms_robust_to_one_wrong_object():
     _, boxes = _scene(SIZES, XZ, YAWS)
-    cfg = replace(SceneInitConfig(), default_pitch=PITCH + 0.05, default_roll=0.0)
+    # boxes alone hold the pitch weakly (the default prior, here 1.1 deg off, pulls it): 0.6 deg
+    cfg = replace(SceneInitConfig(), default_pitch=PITCH + 0.02, default_roll=0.0)
     init = initialise_scene(boxes, np.array(SIZES), INTR, None, None, None, cfg)
     assert init.floor_y == pytest.approx(FLOOR, abs=0.04)
-    assert init.pitch == pytest.approx(PITCH, abs=math.radians(1.5))
+    assert init.pitch == pytest.approx(PITCH, abs=math.radians(1.0))
+    assert np.abs(init.size / np.array(SIZES) - 1).max() < 0.05
     wrong = np.array(SIZES)
     wrong[1] *= 1.6  # one object's prior is badly off: its bottom lands far from the floor
     init_bad = initialise_scene(boxes, wrong, INTR, None, None, None, cfg)

@@ -1,0 +1,171 @@
+"""Boxes standing on one floor: a joint least-squares solve of the camera and the objects.
+
+Every object rests on the floor, so given the camera (pitch, roll and height above the floor)
+a box's depth follows from where its bottom meets the floor in the image, and its size need not
+be the category's prior. Solved together, the camera height is the one that makes all the
+objects' sizes closest to their priors while their boxes reproject onto the detections: each
+object's size error then averages out instead of moving that object along its viewing ray.
+
+Unknowns: pitch, roll, log camera height h (floor_y = -h), and per row (an object, or an object
+at one yaw candidate) its floor position (x, z) and log size (3,); yaws are given. Residuals,
+each divided by its noise scale and passed through a robust loss (soft L1 on the box edges,
+Cauchy on the sizes) so that one wrong box or category cannot pull the floor far:
+
+- box edges: (projected box - detected box) / (``box_sigma`` x the box's width or height);
+- sizes: log(size / prior) / ``size_sigma``;
+- the camera: (pitch - prior pitch) / its sigma and (roll - prior roll) / its sigma for each
+  :class:`CameraPrior` (a default; a body's up direction, whose roll is sharp and whose pitch is
+  sharp only while it stands);
+- a body's feet (optional): log(distance of the fitted foot point / distance where its ray
+  meets the floor) / ``foot_sigma``: the Stage I body's depth comes from a height prior too.
+
+Frames: world (+y up, camera at the origin) as in :mod:`holoscene.camera`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from holoscene.camera import Intrinsics, world_from_cam
+from holoscene.losses.scene import projected_boxes
+from holoscene.scene.boxes import place_points, unit_corners, world_to_cam
+
+
+@dataclass(frozen=True)
+class FloorSolveConfig:
+    """Noise scales (dimensionless unless stated) and the solver's budget."""
+
+    box_sigma: float = 0.04       #: box edge noise, fraction of the box's width / height
+    size_sigma: float = 0.12      #: spread of true sizes about the category prior (log)
+    foot_sigma: float = 0.10      #: spread of the Stage I body's depth (log)
+    iterations: int = 80          #: L-BFGS iterations
+    min_height_m: float = 0.3     #: camera height bounds (metres above the floor)
+    max_height_m: float = 4.0
+
+
+@dataclass(frozen=True)
+class CameraPrior:
+    """A prior on the camera: pitch and roll (radians) with their spreads (radians; None: no
+    information on that angle)."""
+
+    pitch: float
+    roll: float
+    pitch_sigma: float | None
+    roll_sigma: float | None
+
+
+@dataclass(frozen=True)
+class FloorSolution:
+    """centre, size: (N, 3) world boxes (bottoms on the floor); cost: (N,) each row's box and size
+    cost (the terms of the objective that belong to it); pitch, roll (radians), floor_y (m)."""
+
+    centre: np.ndarray
+    size: np.ndarray
+    cost: np.ndarray
+    pitch: float
+    roll: float
+    floor_y: float
+
+
+def _soft_l1(r: torch.Tensor) -> torch.Tensor:
+    """2 (sqrt(1 + r^2) - 1): r^2 for small r, 2|r| for large."""
+    return 2.0 * (torch.sqrt(1.0 + r * r) - 1.0)
+
+
+def _cauchy(r: torch.Tensor, c: float = 1.0) -> torch.Tensor:
+    """c^2 log(1 + (r / c)^2): r^2 for |r| well below c, growing only logarithmically beyond (an
+    outlier's pull fades)."""
+    return c * c * torch.log1p((r / c) ** 2)
+
+
+def _floor_normal_cam(pitch: torch.Tensor, roll: torch.Tensor) -> torch.Tensor:
+    """(3,) world up in the camera frame."""
+    return world_from_cam(pitch, roll)[1]
+
+
+def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray, xz0: np.ndarray,
+                   size0: np.ndarray, pitch: float, roll: float, floor_y: float, intr: Intrinsics,
+                   optimise_camera: bool, camera_priors: list[CameraPrior],
+                   foot_point_cam: np.ndarray | None, config: FloorSolveConfig,
+                   outline: np.ndarray | None = None) -> FloorSolution:
+    """Least-squares boxes on the floor (and, with ``optimise_camera``, the camera).
+
+    Args:
+        boxes_2d: (N, 4) detected boxes (px). prior_size: (N, 3) category priors (m).
+        yaw: (N,) fixed yaws (radians). xz0: (N, 2) start floor positions; size0: (N, 3) start
+            sizes. pitch, roll, floor_y: the start camera (kept when ``optimise_camera`` is off).
+        camera_priors: priors on pitch and roll (used with ``optimise_camera``).
+        foot_point_cam: (3,) a body's foot point (camera frame) that should lie on the floor, or None.
+        outline: (N, P, 3) unit-cube points bounding each row's image box (its template's hull);
+            None: the box corners.
+
+    Returns:
+        the solution; with N = 0 only the camera terms act.
+    """
+    f64 = torch.float64
+    n = len(boxes_2d)
+    boxes = torch.tensor(np.asarray(boxes_2d, dtype=np.float64).reshape(-1, 4), dtype=f64)
+    side = torch.stack([boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]], 1).clamp(min=2.0).repeat(1, 2)
+    log_prior = torch.tensor(np.log(np.asarray(prior_size, dtype=np.float64).reshape(-1, 3)), dtype=f64)
+    pts = unit_corners().to(f64) if outline is None else torch.tensor(np.asarray(outline, dtype=np.float64))
+    yaw_t = torch.tensor(np.asarray(yaw, dtype=np.float64).reshape(-1), dtype=f64)
+    xz_np = np.asarray(xz0, dtype=np.float64).reshape(-1, 2)
+    x = torch.tensor(xz_np[:, 0].copy(), dtype=f64, requires_grad=True)
+    z = torch.tensor(xz_np[:, 1].copy(), dtype=f64, requires_grad=True)
+    log_size = torch.tensor(np.log(np.asarray(size0, dtype=np.float64).reshape(-1, 3)), dtype=f64,
+                            requires_grad=True)
+    cam = torch.tensor([pitch, roll, np.log(max(-floor_y, config.min_height_m))], dtype=f64,
+                       requires_grad=optimise_camera)
+    angle_priors = [(i, value, sigma) for pr in camera_priors
+                    for i, value, sigma in ((0, pr.pitch, pr.pitch_sigma), (1, pr.roll, pr.roll_sigma)) if sigma]
+    foot = None if foot_point_cam is None else torch.tensor(np.asarray(foot_point_cam, dtype=np.float64))
+    lo, hi = np.log(config.min_height_m), np.log(config.max_height_m)
+
+    def floor_of(c: torch.Tensor) -> torch.Tensor:
+        return -c[2].clamp(lo, hi).exp()
+
+    def centres(c: torch.Tensor) -> torch.Tensor:
+        size = log_size.exp()
+        return torch.stack([x, floor_of(c) + size[:, 1] / 2, z], 1)
+
+    def row_costs(c: torch.Tensor) -> torch.Tensor:
+        if n == 0:
+            return torch.zeros(0, dtype=f64)
+        corners = world_to_cam(place_points(pts, centres(c), log_size.exp(), yaw_t), c[0], c[1])
+        r_box = (projected_boxes(corners, intr) - boxes) / (config.box_sigma * side)
+        r_size = (log_size - log_prior) / config.size_sigma
+        return _soft_l1(r_box).sum(1) + _cauchy(r_size).sum(1)
+
+    def camera_cost(c: torch.Tensor) -> torch.Tensor:
+        total = torch.zeros((), dtype=f64)
+        if not optimise_camera:
+            return total
+        for i, value, sigma in angle_priors:
+            total = total + _soft_l1((c[i] - value) / sigma)
+        if foot is not None:
+            up = _floor_normal_cam(c[0], c[1])
+            # the floor is {x : up . x = floor_y}; the foot's ray meets it at t * foot
+            along = (up * foot).sum()
+            if float(along.detach()) < -1e-6:
+                t = floor_of(c) / along
+                total = total + _soft_l1(torch.log(t.clamp(min=1e-3)) / config.foot_sigma)
+        return total
+
+    leaves = [x, z, log_size] + ([cam] if optimise_camera else [])
+    opt = torch.optim.LBFGS(leaves, lr=1.0, max_iter=config.iterations, line_search_fn="strong_wolfe")
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = row_costs(cam).sum() + camera_cost(cam)
+        loss.backward()
+        return loss
+
+    if leaves and (n or optimise_camera):
+        opt.step(closure)
+    with torch.no_grad():
+        cost = row_costs(cam)
+        return FloorSolution(centres(cam).numpy().copy(), log_size.exp().numpy().copy(), cost.numpy().copy(),
+                             float(cam[0]), float(cam[1]), float(floor_of(cam)))

@@ -1,0 +1,97 @@
+"""The joint camera + boxes-on-the-floor solve, the templates' outlines and the body's root up."""
+
+import math
+
+import numpy as np
+import torch
+
+from holoscene.camera import Intrinsics, pitch_roll_from_up, world_from_cam
+from holoscene.losses.scene import projected_boxes
+from holoscene.scene.boxes import box_corners_world, place_points, world_to_cam
+from holoscene.scene.floor_solve import CameraPrior, FloorSolveConfig, solve_on_floor
+from holoscene.scene.templates import builtin_templates, stack_outlines
+
+INTR = Intrinsics.default_for_image(640, 480)
+PITCH, ROLL, FLOOR = 0.22, -0.03, -1.45
+SIZES = np.array([(0.56, 0.84, 0.58), (1.36, 0.70, 0.86), (1.82, 0.84, 1.0), (0.64, 0.7, 0.5)])
+XZ = np.array([(-1.0, -3.0), (0.8, -4.2), (-0.5, -5.5), (1.2, -2.8)])
+YAWS = np.array([0.0, -0.4, 0.1, 0.3])
+
+
+def _boxes(sizes=SIZES, pitch=PITCH, roll=ROLL, floor=FLOOR):
+    centre = np.column_stack([XZ[:, 0], floor + sizes[:, 1] / 2, XZ[:, 1]])
+    corners = world_to_cam(box_corners_world(torch.tensor(centre), torch.tensor(sizes), torch.tensor(YAWS)),
+                           pitch, roll)
+    return centre, projected_boxes(corners, INTR).numpy()
+
+
+def test_boxes_on_the_floor_with_wrong_size_priors_recover_the_camera():
+    centre, boxes = _boxes()
+    rng = np.random.default_rng(3)
+    prior = SIZES * rng.uniform(0.88, 1.12, SIZES.shape)  # priors 12 % off, as a category's spread
+    start = XZ + 0.3
+    sol = solve_on_floor(boxes, prior, YAWS, start, prior, PITCH + 0.03, ROLL, -1.2, INTR, True,
+                         [CameraPrior(PITCH, ROLL, 0.05, 0.05)], None, FloorSolveConfig())
+    assert abs(sol.floor_y - FLOOR) < 0.06
+    assert abs(sol.pitch - PITCH) < math.radians(0.8)
+    # every box stands on the floor, within 20 cm of the truth (it started 42 cm off)
+    assert np.allclose(sol.centre[:, 1] - sol.size[:, 1] / 2, sol.floor_y, atol=1e-9)
+    assert np.linalg.norm(sol.centre - centre, axis=1).max() < 0.2
+
+
+def test_camera_fixed_rows_are_independent_and_costs_rank_the_right_yaw():
+    _, boxes = _boxes()
+    sol = solve_on_floor(boxes[1:2].repeat(2, 0), SIZES[1:2].repeat(2, 0), np.array([YAWS[1], YAWS[1] + 1.0]),
+                         XZ[1:2].repeat(2, 0), SIZES[1:2].repeat(2, 0), PITCH, ROLL, FLOOR, INTR, False, [], None,
+                         FloorSolveConfig())
+    assert sol.floor_y == FLOOR and sol.pitch == PITCH
+    assert sol.cost[0] < 0.05 < sol.cost[1]  # the true yaw fits at its prior size; 1 rad off does not
+    assert np.allclose(sol.centre[0], [XZ[1, 0], FLOOR + SIZES[1, 1] / 2, XZ[1, 1]], atol=0.02)
+
+
+def test_a_body_foot_on_the_floor_sets_the_height_without_objects():
+    # no objects: the camera height comes from a foot point 4 m away, the angles from the prior
+    rot = world_from_cam(PITCH, ROLL).numpy()
+    foot = rot.T @ np.array([0.3, FLOOR, -4.0])
+    sol = solve_on_floor(np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2)), np.ones((0, 3)),
+                         PITCH, ROLL, -1.0, INTR, True, [CameraPrior(PITCH, ROLL, 0.01, 0.01)], foot,
+                         FloorSolveConfig())
+    assert abs(sol.floor_y - FLOOR) < 0.01
+
+
+def test_the_outline_bounds_the_placed_mesh_image_box_where_the_box_corners_do_not():
+    tmpl = next(t for t in builtin_templates("table") if t.name == "table/pedestal")
+    centre, size, yaw = torch.tensor([[0.2, -1.0, -3.0]]), torch.tensor([[1.2, 0.75, 0.8]]), torch.tensor([0.4])
+    mesh = torch.tensor(tmpl.vertices)[None]
+    truth = projected_boxes(world_to_cam(place_points(mesh, centre, size, yaw), PITCH, ROLL), INTR)
+    outline = torch.tensor(stack_outlines([tmpl]))
+    by_outline = projected_boxes(world_to_cam(place_points(outline, centre, size, yaw), PITCH, ROLL), INTR)
+    by_corners = projected_boxes(world_to_cam(box_corners_world(centre, size, yaw), PITCH, ROLL), INTR)
+    assert torch.allclose(by_outline, truth, atol=1e-4)
+    assert (by_corners - truth).abs().max() > 10.0  # a pedestal's foot lies inside its box's bottom
+
+
+def test_stacked_outlines_pad_by_repeating_a_point():
+    chair, toilet = builtin_templates("chair")[0], builtin_templates("toilet")[0]
+    stacked = stack_outlines([chair, toilet])
+    assert stacked.shape == (2, max(len(chair.outline), len(toilet.outline)), 3)
+    assert np.all(np.abs(stacked) <= 0.5 + 1e-9)
+    assert len(np.unique(stacked[0], axis=0)) == len(chair.outline)
+
+
+def test_root_up_of_an_upright_body_is_the_world_up(anny_body):
+    from scipy.spatial.transform import Rotation
+
+    from holoscene.body.model import BodyParams, root_up
+    from holoscene.synth.scene import _FLIP
+
+    model = anny_body
+    rwc = world_from_cam(PITCH, ROLL).numpy()
+    for yaw in (0.0, 1.0, -2.0):
+        rot = rwc.T @ Rotation.from_euler("y", yaw).as_matrix() @ _FLIP  # upright in the world, turned by yaw
+        params = BodyParams(global_orient=torch.tensor(Rotation.from_matrix(rot).as_rotvec()[None], dtype=torch.float32),
+                            transl=torch.zeros(1, 3), body_pose=model.modes["sitting"][None].clone(),
+                            shape=torch.zeros(1, model.num_shape))
+        up = root_up(model, params)
+        p, r = pitch_roll_from_up(up)
+        assert abs(p - PITCH) < math.radians(1.0) and abs(r - ROLL) < math.radians(1.0)
