@@ -1,12 +1,14 @@
 """Scene benchmark: the paper's tables on synthetic scenes with ground truth.
 
-    python benchmarks/scene_fit.py [--scenes 30] [--ablations] [--threads 1]
+    python benchmarks/scene_fit.py [--scenes 30] [--ablations] [--threads 1] [--jobs 1]
 
-Rows: "Stage I only", "full" (Stage I + II), and with --ablations one row per loss switched
-off (Stage I and II losses). Columns: mean 3D IoU and 2D IoU (%), camera height error (cm:
+Rows: "initialisation" (our geometric scene initialiser, with the Stage I body), "Stage I
+only", "full" (Stage I + II), and with --ablations one row per loss switched off (Stage I and II
+losses), the paper's lambda6 and Stage II schedule, the floor held fixed in Stage II, and the
+initialiser without its joint camera + floor solve. Columns: mean 3D IoU and 2D IoU (%), camera height error (cm:
 mean, median, share of scenes within 10 cm), pitch / roll error (deg), PJE (mean, median) and
 V2V (mm, camera frame), max body-object penetration (cm, median over scenes, exact mesh
-geometry), share of scenes under 2 cm, non-collision score, contact score; then the same for
+geometry both ways: body vertices in objects and object surface in the body), share of scenes under 2 cm, non-collision score, contact score; then the same for
 the scenes whose Stage I body is sane (PJE < 300 mm), and the time per stage (median seconds). The Stage I body fit is computed once
 per scene and shared by every row.
 """
@@ -15,9 +17,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+import multiprocessing
 import sys
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -44,8 +48,9 @@ from holoscene.synth.scene import make_scene, placed_mesh
 ABLATIONS = ("reprojection", "object_penetration", "object_ground", "body_ground", "contact", "body_penetration")
 
 
-def scene_metrics(scene, snap, body, templates) -> dict:
-    """Metrics of one scene snapshot (SceneSnapshot) and body (BodySnapshot or None)."""
+def scene_metrics(scene, snap, body, templates, body_faces=None) -> dict:
+    """Metrics of one scene snapshot (SceneSnapshot) and body (BodySnapshot or None); with
+    ``body_faces`` the penetration depth counts object surface inside the body too."""
     ious3, ious2 = [], []
     for k, gi in enumerate(scene.detection_object):
         g = scene.objects[gi]
@@ -61,7 +66,7 @@ def scene_metrics(scene, snap, body, templates) -> dict:
         out["v2v_mm"] = 1000 * float(np.linalg.norm(body.vertices - scene.body_vertices_cam, axis=1).mean())
         rot = world_from_cam(snap.pitch, snap.roll).numpy()
         meshes = [placed_mesh(t.name, snap.centre[k], snap.size[k], snap.yaw[k]) for k, t in enumerate(templates)]
-        depth, noncol = body_object_penetration(body.vertices @ rot.T, meshes)
+        depth, noncol = body_object_penetration(body.vertices @ rot.T, meshes, body_faces)
         out["pen_cm"], out["noncol"] = 100 * depth, noncol
         out["contact"] = contact_score(body.vertices @ rot.T, meshes)
     return out
@@ -89,54 +94,84 @@ def print_table(results: dict[str, dict]) -> None:
         print(f"{name:24s}" + "".join(f"{s.get(c, np.nan):11.2f}" for c in cols))
 
 
+def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, ReconstructConfig]:
+    """The rows to run: "full" and, with ``ablations``, one per loss switched off plus the
+    paper's own Stage II settings and our deviations undone one at a time."""
+    variants = {"full": base}
+    if not ablations:
+        return variants
+    for term in ABLATIONS:
+        joint = without(base.joint, term)
+        stage1 = base.stage1
+        if term in ("reprojection", "object_penetration"):
+            stage1 = replace(stage1, **{term: 0.0})
+        variants[f"w/o {term}"] = replace(base, joint=joint, stage1=stage1)
+    variants["paper lambda6 = 1e2"] = replace(base, joint=replace(base.joint, body_penetration=1e2))
+    variants["floor fixed in Stage II"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=False))
+    variants["paper schedule 20x(3,10)"] = replace(base, joint=replace(
+        base.joint, outer_iterations=20, body_iterations=3, scene_iterations=10))
+    variants["init w/o floor solve"] = replace(base, init=replace(base.init, floor_solve=False))
+    return variants
+
+
+def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int) -> tuple[dict, dict, str]:
+    """One scene through every variant (the Stage I body fit shared): its metric rows, the
+    "full" variant's timings and a progress line."""
+    torch.set_num_threads(threads)
+    model = get_anny_body()
+    base = variants["full"]
+    scene = make_scene(seed, model)
+    body_fit = fit_people(scene.detections, model, base.body)
+    rows: dict[str, dict] = {}
+    times: dict[str, float] = {}
+    for name, cfg in variants.items():
+        t = time.perf_counter()
+        rec = reconstruct(scene.detections, model, cfg, body_result=body_fit)
+        total = time.perf_counter() - t + body_fit.seconds
+        body = rec.bodies[0] if rec.bodies else None
+        rows[name] = scene_metrics(scene, rec.scene, body, rec.templates, rec.body_faces)
+        if name == "full":
+            body1 = rec.bodies_stage1[0] if rec.bodies_stage1 else None
+            rows["initialisation"] = scene_metrics(scene, rec.scene_init, body1, rec.templates, rec.body_faces)
+            rows["Stage I only"] = scene_metrics(scene, rec.scene_stage1, body1, rec.templates, rec.body_faces)
+            times = {**rec.timings, "total": total}
+    f, s1 = rows["full"], rows["Stage I only"]
+    line = (f"seed {seed:3d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
+            f"height {s1['height_cm']:5.1f} -> {f['height_cm']:5.1f} cm  PJE {s1.get('pje_mm', np.nan):6.1f} -> "
+            f"{f.get('pje_mm', np.nan):6.1f} mm  pen {s1.get('pen_cm', np.nan):5.1f} -> {f.get('pen_cm', np.nan):5.1f} cm")
+    return rows, times, line
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenes", type=int, default=30)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--ablations", action="store_true")
-    ap.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a shared 2-core box)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads per scene (1 is fastest on a shared 2-core box)")
+    ap.add_argument("--jobs", type=int, default=1, help="scenes run side by side in worker processes (times are per scene)")
     ap.add_argument("--body-ground", type=float, default=None, help="override lambda4 (default: the paper's 20)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     logging.basicConfig(level=logging.WARNING)
-    model = get_anny_body()
+    get_anny_body()  # build (or load) the model once before any worker needs it
     base = ReconstructConfig()
     if args.body_ground is not None:
         base = replace(base, joint=replace(base.joint, body_ground=args.body_ground))
-    variants = {"full": base}
-    if args.ablations:
-        for term in ABLATIONS:
-            joint = without(base.joint, term)
-            stage1 = base.stage1
-            if term in ("reprojection", "object_penetration"):
-                stage1 = replace(stage1, **{term: 0.0})
-            variants[f"w/o {term}"] = replace(base, joint=joint, stage1=stage1)
-    rows: dict[str, list[dict]] = {"Stage I only": [], **{k: [] for k in variants}}
+    variants = variants_for(base, args.ablations)
+    seeds = list(range(args.first_seed, args.first_seed + args.scenes))
+    names = ["initialisation", "Stage I only", *variants]
+    rows: dict[str, list[dict]] = {k: [] for k in names}
     times: dict[str, list[float]] = {}
-    for seed in range(args.first_seed, args.first_seed + args.scenes):
-        scene = make_scene(seed, model)
-        body_fit = fit_people(scene.detections, model, base.body)
-        for name, cfg in variants.items():
-            t = time.perf_counter()
-            rec = reconstruct(scene.detections, model, cfg, body_result=body_fit)
-            total = time.perf_counter() - t + body_fit.seconds
-            body = rec.bodies[0] if rec.bodies else None
-            rows[name].append(scene_metrics(scene, rec.scene, body, rec.templates))
-            if name == "full":
-                rows["Stage I only"].append(scene_metrics(scene, rec.scene_stage1,
-                                                          rec.bodies_stage1[0] if rec.bodies_stage1 else None,
-                                                          rec.templates))
-                for k, v in rec.timings.items():
-                    times.setdefault(k, []).append(v)
-                times.setdefault("total", []).append(total)
-        f = rows["full"][-1]
-        s1 = rows["Stage I only"][-1]
-        print(f"seed {seed:3d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
-              f"height {s1['height_cm']:5.1f} -> {f['height_cm']:5.1f} cm  PJE {s1.get('pje_mm', np.nan):6.1f} -> "
-              f"{f.get('pje_mm', np.nan):6.1f} mm  pen {s1.get('pen_cm', np.nan):5.1f} -> {f.get('pen_cm', np.nan):5.1f} cm",
-              flush=True)
-    print(f"\n{args.scenes} scenes (seeds {args.first_seed}..{args.first_seed + args.scenes - 1}), "
-          f"torch threads {args.threads}\n")
+    if args.jobs > 1:
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(args.jobs) as pool:
+            for result in pool.imap(partial(run_scene, variants=variants, threads=args.threads), seeds):
+                _collect(result, rows, times)
+    else:
+        for seed in seeds:
+            _collect(run_scene(seed, variants, args.threads), rows, times)
+    print(f"\n{args.scenes} scenes (seeds {seeds[0]}..{seeds[-1]}), torch threads {args.threads}, "
+          f"jobs {args.jobs}\n")
     print_table({k: summarise(v) for k, v in rows.items()})
     sane = [i for i, r in enumerate(rows["Stage I only"]) if r.get("pje_mm", np.inf) < 300]
     if sane:
@@ -144,6 +179,15 @@ def main() -> int:
         print_table({k: summarise([v[i] for i in sane]) for k, v in rows.items() if k in ("Stage I only", "full")})
     print("\ntime per stage (median s): " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in times.items()))
     return 0
+
+
+def _collect(result: tuple[dict, dict, str], rows: dict[str, list[dict]], times: dict[str, list[float]]) -> None:
+    scene_rows, scene_times, line = result
+    for k, r in scene_rows.items():
+        rows[k].append(r)
+    for k, v in scene_times.items():
+        times.setdefault(k, []).append(v)
+    print(line, flush=True)
 
 
 if __name__ == "__main__":

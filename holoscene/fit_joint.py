@@ -11,12 +11,23 @@ Body and scene alternate for ``outer_iterations`` rounds:
   penetration, body held fixed.
 
 Orientations (object yaws) and the camera (pitch, roll) stay fixed, as in the paper. Every
-term is switched off by a weight of 0 (:func:`without`). Deviations, each a config switch:
-contact attracts only from outside an object (inside is the penetration term's job) and by
-default moves only the body (``contact_moves_scene``); body-ground by default moves only the
-body, not the floor (``body_ground_moves_floor``); the joint sums over body vertices run on
-a subsample scaled by its stride, restricted each round to vertices near an object. Body vertices come from the model in
-the camera frame and are mapped to the world frame with the fixed camera rotation.
+term is switched off by a weight of 0 (:func:`without`). Deviations, each a config field,
+chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the README):
+
+- schedule: 5 rounds of 12 L-BFGS body iterations and 40 Adam scene steps instead of the
+  paper's 20 short alternations (the same work; the body's depth moves further per round);
+- lambda6 (body-scene penetration) is 1e3, not the paper's 1e2: with 1e2 a seated body stayed
+  2-3 cm inside its chair (max penetration under 2 cm in 77 % of scenes against 90 %);
+- contact attracts only from outside an object (inside is the penetration term's job) and by
+  default moves only the body (``contact_moves_scene``);
+- body-ground moves the floor as well as the body (``body_ground_moves_floor``): the Stage I
+  floor (from box bottoms and size priors) and the body's depth are both uncertain, and the
+  joint term lets each pull the other (at lambda6 = 1e2, median PJE 218 mm without it, 168 with);
+- the joint sums over body vertices run on a subsample scaled by its stride, restricted each
+  round to vertices near an object or among the lowest.
+
+Body vertices come from the model in the camera frame and are mapped to the world frame with
+the fixed camera rotation.
 """
 
 from __future__ import annotations
@@ -51,11 +62,12 @@ TERMS = ("reprojection", "object_penetration", "object_ground", "body_ground", "
 
 @dataclass(frozen=True)
 class JointFitConfig:
-    """Stage II settings. The lambdas default to the paper's values (lambda1..lambda6)."""
+    """Stage II settings. The lambdas default to the paper's values (lambda1..lambda5; lambda6
+    is 1e3 against the paper's 1e2, see the module docstring)."""
 
-    outer_iterations: int = 20
-    body_iterations: int = 3       #: L-BFGS iterations per round
-    scene_iterations: int = 10     #: Adam steps per round
+    outer_iterations: int = 5      #: body/scene rounds (the paper: 20)
+    body_iterations: int = 12      #: L-BFGS iterations per round
+    scene_iterations: int = 40     #: Adam steps per round
     vertex_stride: int = 6         #: joint terms on every k-th body vertex ...
     contact_stride: int = 3        #: ... and every k-th contact-region vertex
     active_distance_m: float = 0.15  #: per round, only vertices this close to an object ...
@@ -69,7 +81,7 @@ class JointFitConfig:
     object_ground: float = 10.0    #: lambda3
     body_ground: float = 20.0      #: lambda4
     contact: float = 1e3           #: lambda5
-    body_penetration: float = 1e2  #: lambda6
+    body_penetration: float = 1e3  #: lambda6 (the paper: 1e2)
     size_prior: float = 100.0      #: ours (see holoscene.fit_scene)
     contact_rho: float = 0.05
     contact_max_angle_deg: float = 45.0
@@ -79,11 +91,13 @@ class JointFitConfig:
     #: contact dragging furniture toward the body cost 2D and 3D IoU and pressed objects into the
     #: body (benchmarks/scene_fit.py); PROX, whose term this is, keeps the scene fixed.
     contact_moves_scene: bool = False
-    #: let the body-ground term move the floor (in the scene step) as well as the body. Off by
-    #: default: the floor rests on several objects and the body, while a single body's depth is
-    #: the least reliable in the scene (a wrong Stage I body dragged the floor by up to 30 cm
-    #: in benchmarks/scene_fit.py); the body is still pulled to the floor.
-    body_ground_moves_floor: bool = False
+    #: let the body-ground term move the floor (in the scene step) as well as the body. With the
+    #: longer body runs of this schedule it lowered mean and median PJE (250 -> 238, 218 -> 168 mm
+    #: at lambda6 = 1e2) for 1 point of 3D IoU; a wrong Stage I body can drag the floor.
+    body_ground_moves_floor: bool = True
+    #: let the body-scene penetration term move the objects as well as the body (the paper's
+    #: joint step). Off, the body alone stayed inside its chair even at lambda6 = 1e4.
+    penetration_moves_scene: bool = True
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -213,6 +227,8 @@ def _scene_step(body: _Body | None, state: SceneState, intr: Intrinsics, opt: to
         weights["contact"] = 0.0
     if not config.body_ground_moves_floor:
         weights["body_ground"] = 0.0
+    if not config.penetration_moves_scene:
+        weights["body_penetration"] = 0.0
     if body is not None:
         with torch.no_grad():
             verts = _posed_world(body, body.params)

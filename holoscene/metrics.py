@@ -252,16 +252,26 @@ def angle_error_deg(estimate: float, truth: float) -> float:
     return abs(math.degrees(d))
 
 
-def body_object_penetration(vertices: np.ndarray, meshes: list[trimesh.Trimesh]) -> tuple[float, float]:
-    """Penetration of a body into objects, with exact mesh geometry (trimesh, not the grids).
+def body_object_penetration(vertices: np.ndarray, meshes: list[trimesh.Trimesh],
+                            body_faces: np.ndarray | None = None,
+                            samples_per_m2: float = 10_000.0) -> tuple[float, float]:
+    """Penetration of a body and objects, with exact mesh geometry (trimesh, not the grids).
+
+    Body vertices inside an object measure the overlap only up to half the object's thickness:
+    a 4 cm chair back through a torso leaves no body vertex deeper than 2 cm. With
+    ``body_faces`` the depth also counts the other way round: points sampled on each object's
+    surface (``samples_per_m2``, about one per cm^2, seeded) that lie inside the body, at their
+    distance to the body surface. Inside the body is decided by the closest body face's normal
+    (the body is a closed, outward-facing mesh); ray tests would take seconds per scene.
 
     Args:
         vertices: (V, 3) body vertices (metres, any frame shared with the meshes).
         meshes: the placed watertight object meshes.
+        body_faces: (F, 3) the body's triangles, or None for the vertex side only.
 
     Returns:
-        (max depth in metres of a body vertex inside any object (0 if none),
-         non-collision score: fraction of body vertices outside every object).
+        (max penetration depth in metres (0 if none), non-collision score: fraction of body
+         vertices outside every object).
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     inside_any = np.zeros(len(vertices), dtype=bool)
@@ -277,7 +287,36 @@ def body_object_penetration(vertices: np.ndarray, meshes: list[trimesh.Trimesh])
         inside_any[inside] = True
         _, dist, _ = trimesh.proximity.closest_point(mesh, vertices[inside])
         max_depth = max(max_depth, float(dist.max()))
+    if body_faces is not None and len(vertices):
+        max_depth = max(max_depth, object_in_body_depth(vertices, body_faces, meshes, samples_per_m2))
     return max_depth, float(1.0 - inside_any.mean()) if len(vertices) else 1.0
+
+
+def object_in_body_depth(vertices: np.ndarray, faces: np.ndarray, meshes: list[trimesh.Trimesh],
+                         samples_per_m2: float = 10_000.0, seed: int = 0) -> float:
+    """Max depth (metres) of object surface inside a closed body mesh ((V, 3) / (F, 3)).
+
+    Samples each object's surface (``samples_per_m2``, seeded), keeps the samples in the body's
+    bounding box, and calls a sample inside when it lies behind the closest body face (negative
+    side of that face's outward normal); its depth is its distance to that face.
+    """
+    body = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+    lo, hi = body.bounds
+    depth = 0.0
+    for k, mesh in enumerate(meshes):
+        mlo, mhi = mesh.bounds
+        if np.any(mlo > hi) or np.any(mhi < lo):
+            continue
+        count = max(1000, int(mesh.area * samples_per_m2))
+        pts, _ = trimesh.sample.sample_surface(mesh, count, seed=seed + k)
+        pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+        if len(pts) == 0:
+            continue
+        closest, dist, tri = trimesh.proximity.closest_point(body, pts)
+        behind = np.einsum("ij,ij->i", pts - closest, body.face_normals[tri]) < 0.0
+        if behind.any():
+            depth = max(depth, float(dist[behind].max()))
+    return depth
 
 
 def contact_score(vertices: np.ndarray, meshes: list[trimesh.Trimesh], threshold_m: float = 0.02) -> float:

@@ -58,3 +58,24 @@ def test_penetration_and_contact_with_exact_meshes():
     assert noncol == pytest.approx(0.5)
     assert contact_score(verts[2:3], [box]) == 0.0
     assert contact_score(verts[3:4], [box], threshold_m=0.02) == 1.0
+
+
+def test_penetration_counts_a_thin_object_through_the_body():
+    """A 4 cm plate through a 30 cm ball: no ball vertex is deeper than 2 cm inside the plate,
+    but the plate's middle is 30 cm inside the ball. The face-normal inside test agrees with
+    trimesh's ray test (the slow reference) on the same samples."""
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    plate = trimesh.creation.box((1.0, 0.04, 1.0))
+    vertex_only, _ = body_object_penetration(ball.vertices, [plate])
+    assert vertex_only <= 0.02 + 1e-9
+    both, _ = body_object_penetration(ball.vertices, [plate], ball.faces)
+    assert 0.27 < both <= 0.3 + 1e-9
+    pts, _ = trimesh.sample.sample_surface(plate, max(1000, int(plate.area * 10_000)), seed=0)
+    lo, hi = ball.bounds
+    pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+    inside = ball.contains(pts)
+    _, dist, _ = trimesh.proximity.closest_point(ball, pts[inside])
+    assert both == pytest.approx(float(dist.max()), abs=1e-9)
+    apart = plate.copy()
+    apart.apply_translation([0.0, 1.0, 0.0])
+    assert body_object_penetration(ball.vertices, [apart], ball.faces)[0] == 0.0
