@@ -4,7 +4,8 @@
 
 Rows: "initialisation" (our geometric scene initialiser, with the Stage I body), "Stage I
 only", "full" (Stage I + II), and with --ablations one row per loss switched off (Stage I and II
-losses), the paper's lambda6 and Stage II schedule, the floor held fixed in Stage II, and the
+losses), without the object-in-body side of the penetration term, the paper's lambda6 and
+Stage II schedule, the floor held fixed in Stage II, and the
 initialiser without its joint camera + floor solve. Columns: mean 3D IoU and 2D IoU (%), camera height error (cm:
 mean, median, share of scenes within 10 cm), pitch / roll error (deg), PJE (mean, median) and
 V2V (mm, camera frame), max body-object penetration (cm, median over scenes, exact mesh
@@ -107,6 +108,7 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
             stage1 = replace(stage1, **{term: 0.0})
         variants[f"w/o {term}"] = replace(base, joint=joint, stage1=stage1)
     variants["paper lambda6 = 1e2"] = replace(base, joint=replace(base.joint, body_penetration=1e2))
+    variants["w/o object-in-body"] = replace(base, joint=replace(base.joint, object_in_body=False))
     variants["floor fixed in Stage II"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=False))
     variants["paper schedule 20x(3,10)"] = replace(base, joint=replace(
         base.joint, outer_iterations=20, body_iterations=3, scene_iterations=10))

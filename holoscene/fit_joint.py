@@ -23,6 +23,7 @@ chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the REA
 - body-ground moves the floor as well as the body (``body_ground_moves_floor``): the Stage I
   floor (from box bottoms and size priors) and the body's depth are both uncertain, and the
   joint term lets each pull the other (at lambda6 = 1e2, median PJE 218 mm without it, 168 with);
+- body-scene penetration also counts object surface inside the body (``object_in_body``);
 - the joint sums over body vertices run on a subsample scaled by its stride, restricted each
   round to vertices near an object or among the lowest.
 
@@ -52,6 +53,7 @@ from holoscene.fit_scene import SceneState, scene_losses, weighted_sum
 from holoscene.io import PersonDetection
 from holoscene.losses import joint as LJ
 from holoscene.losses import scene as LS
+from holoscene.scene.boxes import place_points
 from holoscene.scene.sdf import sdf_and_normal_to_boxes
 
 logger = logging.getLogger(__name__)
@@ -95,6 +97,10 @@ class JointFitConfig:
     #: longer body runs of this schedule it lowered mean and median PJE (250 -> 238, 218 -> 168 mm
     #: at lambda6 = 1e2) for 1 point of 3D IoU; a wrong Stage I body can drag the floor.
     body_ground_moves_floor: bool = True
+    #: count body-scene penetration both ways: body vertices inside objects (the paper's term)
+    #: and object surface samples inside the body (a chair back through a torso leaves no body
+    #: vertex deeper than half the back's thickness; see holoscene.losses.joint.object_in_body).
+    object_in_body: bool = True
     #: let the body-scene penetration term move the objects as well as the body (the paper's
     #: joint step). Off, the body alone stayed inside its chair even at lambda6 = 1e4.
     penetration_moves_scene: bool = True
@@ -198,6 +204,10 @@ def _joint_terms(state: SceneState, verts_world: torch.Tensor, body: _Body,
     if config.body_penetration:
         out["body_penetration"] = config.vertex_stride * LJ.body_scene_penetration(
             verts_world, state.grids, state.half_extent, state.centre, size, state.yaw)
+        if config.object_in_body and state.num_objects:
+            surface = place_points(state.surface, state.centre, size, state.yaw)
+            out["body_penetration"] = out["body_penetration"] + LJ.object_in_body(
+                surface, verts_world, body.normals)
     return out
 
 

@@ -29,7 +29,7 @@ from holoscene.losses import scene as LS
 from holoscene.scene.boxes import box_corners_world, place_points, world_to_cam
 from holoscene.scene.init import SceneInit
 from holoscene.scene.sdf import DEFAULT_RESOLUTION, load_or_build, stack_grids
-from holoscene.scene.templates import Template, stack_outlines
+from holoscene.scene.templates import Template, stack_outlines, stack_surface_samples
 
 logger = logging.getLogger(__name__)
 
@@ -68,6 +68,7 @@ class SceneState:
         pitch, roll, floor_y: scalars. layout_centre, layout_size: (3,).
         prior_size: (O, 3) size priors. grids: (O, 4, R, R, R); half_extent: float.
         outline: (O, P, 3) each template's hull vertices (unit cube), for the box reprojection.
+        surface: (O, N, 3) each template's surface samples (unit cube), for object-in-body.
         cells: (C, 3) unit-cube cell centres; cell_weight: (O, C) inside-own-mesh mask.
         boxes_2d: (O, 4) detected boxes (px).
     """
@@ -87,6 +88,7 @@ class SceneState:
         self.boxes_2d = torch.tensor(boxes_2d, dtype=f32).reshape(-1, 4)
         self.templates = list(templates)
         self.outline = torch.tensor(stack_outlines(self.templates), dtype=f32)
+        self.surface = torch.tensor(stack_surface_samples(self.templates), dtype=f32)
         self.cells = LS.cell_lattice(cells_per_axis)
         if templates:
             grids = [load_or_build(t, resolution) for t in templates]

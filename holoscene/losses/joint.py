@@ -81,3 +81,36 @@ def body_scene_penetration(vertices_world: torch.Tensor, grids: torch.Tensor, ha
         return vertices_world.sum() * 0.0
     dist, _ = sdf_and_normal_to_boxes(vertices_world, grids, half_extent, centre, size, yaw)
     return (torch.relu(-dist) ** 2).sum()
+
+
+def object_in_body(points_world: torch.Tensor, body_vertices: torch.Tensor, body_normals: torch.Tensor,
+                   max_depth_m: float = 0.25) -> torch.Tensor:
+    """The other side of L^P_joint: squared depth of object surface points inside the body.
+
+    Body vertices inside objects (:func:`body_scene_penetration`) see an overlap only up to half
+    the object's thickness: a chair back through the torso leaves no body vertex deep inside it.
+    Here each object surface point is inside the body when it lies behind its nearest body
+    vertex (negative side of that vertex's outward normal); its depth is that signed distance.
+    Points farther than ``max_depth_m`` from every vertex count as outside (deeper than any
+    body's half-thickness; it also keeps concave places from reading far points as inside).
+
+    Args:
+        points_world: (M, 3) or (O, N, 3) placed object surface points (world, metres).
+        body_vertices: (V, 3) body vertices (world). body_normals: (V, 3) their unit outward
+            normals (treated as constants).
+
+    Returns:
+        scalar (m^2): the sum over points of depth^2; 0 with no point or no vertex.
+    """
+    pts = points_world.reshape(-1, 3)
+    if pts.shape[0] == 0 or body_vertices.shape[0] == 0:
+        return body_vertices.sum() * 0.0 + pts.sum() * 0.0
+    with torch.no_grad():
+        dist, nearest = torch.cdist(pts.detach(), body_vertices.detach()).min(dim=1)
+        near = dist < max_depth_m
+    if not bool(near.any()):
+        return body_vertices.sum() * 0.0 + pts.sum() * 0.0
+    idx = nearest[near]
+    offset = pts[near] - body_vertices[idx]
+    depth = torch.relu(-(offset * body_normals[idx].detach()).sum(dim=-1))
+    return (depth**2).sum()

@@ -58,6 +58,24 @@ class Template:
         placed mesh's image box (8 to about 50 points for the built-in templates)."""
         return np.asarray(self.to_trimesh().convex_hull.vertices, dtype=np.float64)
 
+    @cached_property
+    def surface_samples(self) -> np.ndarray:
+        """(SURFACE_SAMPLES, 3) points on the surface (unit cube), area-uniform, seeded: where
+        Stage II looks for object surface inside the body."""
+        pts, _ = trimesh.sample.sample_surface(self.to_trimesh(), SURFACE_SAMPLES, seed=0)
+        return np.asarray(pts, dtype=np.float64)
+
+
+#: surface points per template for the object-in-body side of the body-scene penetration.
+SURFACE_SAMPLES = 600
+
+
+def stack_surface_samples(templates: list[Template]) -> np.ndarray:
+    """(O, SURFACE_SAMPLES, 3) the templates' surface samples (unit cube)."""
+    if not templates:
+        return np.zeros((0, SURFACE_SAMPLES, 3))
+    return np.stack([t.surface_samples for t in templates])
+
 
 def stack_outlines(templates: list[Template]) -> np.ndarray:
     """(O, P, 3) the templates' outlines, each padded to the longest by repeating its first point

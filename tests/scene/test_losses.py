@@ -146,3 +146,26 @@ def test_body_scene_penetration_pushes_out_through_the_nearest_face():
     assert verts.grad[0, 1] < 0 and abs(float(verts.grad[0, 0])) < 1e-3  # out through the top
     assert float(verts.grad[1].abs().sum()) == 0.0
     assert centre.grad[0, 1] > 0  # or the object moves down, away from the vertex
+
+
+def test_object_in_body_against_a_ball_and_its_gradient():
+    """Points of a plate inside a 30 cm ball (vertices and outward normals of an icosphere):
+    depth^2 summed against the exact 0.3 - |p| of each point inside; the gradient pushes the
+    points out and the ball away, and points outside or far away add nothing."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
+    verts = torch.tensor(ball.vertices, dtype=torch.float64, requires_grad=True)
+    normals = torch.tensor(ball.vertex_normals, dtype=torch.float64)
+    pts = torch.tensor([[0.0, 0.1, 0.0], [0.2, 0.0, 0.05], [0.0, 0.31, 0.0], [2.0, 0.0, 0.0]],
+                       dtype=torch.float64, requires_grad=True)
+    loss = LJ.object_in_body(pts, verts, normals)
+    exact = sum((0.3 - float(np.linalg.norm(p))) ** 2 for p in pts.detach().numpy()[:2])
+    assert float(loss) == pytest.approx(exact, rel=0.03)
+    loss.backward()
+    outward = pts.detach()[0] / pts.detach()[0].norm()
+    assert float(pts.grad[0] @ outward) < 0  # descending the loss moves the point outward
+    assert float(pts.grad[2:].abs().sum()) == 0.0
+    assert float(verts.grad.abs().sum()) > 0.0
+    none = LJ.object_in_body(torch.zeros(0, 3, dtype=torch.float64), verts, normals)
+    assert float(none) == 0.0
