@@ -17,7 +17,8 @@ chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the REA
 - schedule: 5 rounds of 12 L-BFGS body iterations and 40 Adam scene steps instead of the
   paper's 20 short alternations (the same work; the body's depth moves further per round);
 - lambda6 (body-scene penetration) is 1e3, not the paper's 1e2: with 1e2 a seated body stayed
-  2-3 cm inside its chair (max penetration under 2 cm in 77 % of scenes against 90 %);
+  2-3 cm inside its chair (body vertices in objects under 2 cm in 73 % of scenes at 1e2, 90 %
+  at 1e3; 1e4 pushed the chairs off their 2D boxes, 2D IoU 91 -> 81 % on the seated scenes);
 - contact attracts only from outside an object (inside is the penetration term's job) and by
   default moves only the body (``contact_moves_scene``);
 - body-ground moves the floor as well as the body (``body_ground_moves_floor``): the Stage I
