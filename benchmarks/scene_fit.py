@@ -3,14 +3,17 @@
     python benchmarks/scene_fit.py [--scenes 30] [--ablations] [--threads 1] [--jobs 1]
 
 Rows: "initialisation" (our geometric scene initialiser, with the Stage I body), "Stage I
-only", "full" (Stage I + II), and with --ablations one row per loss switched off (Stage I and II
-losses), without the object-in-body side of the penetration term, the paper's lambda6 and
-Stage II schedule, the floor held fixed in Stage II, and the
-initialiser without its joint camera + floor solve. Columns: mean 3D IoU and 2D IoU (%), camera height error (cm:
-mean, median, share of scenes within 10 cm), pitch / roll error (deg), PJE (mean, median) and
-V2V (mm, camera frame), max body-object penetration (cm, median over scenes, exact mesh
-geometry both ways: body vertices in objects and object surface in the body), share of scenes under 2 cm, non-collision score, contact score; then the same for
-the scenes whose Stage I body is sane (PJE < 300 mm), and the time per stage (median seconds). The Stage I body fit is computed once
+only", "full" (Stage I + II); with --ablations one row per loss switched off (Stage I and II
+losses), and rows undoing our deviations one at a time: without the object-in-body side of the
+penetration term, the paper's lambda6, the floor held fixed in Stage II, the paper's Stage II
+schedule, the initialiser without its joint camera + floor solve.
+
+Columns: mean 3D IoU and 2D IoU (%), camera height error (cm: mean, median, share of scenes
+within 10 cm), pitch / roll error (deg), PJE (mean, median) and V2V (mm, camera frame), max
+body-object penetration (cm, median over scenes, exact mesh geometry both ways: body vertices
+in objects and object surface in the body), share of scenes under 2 cm, non-collision score,
+contact score; then the same for the scenes whose Stage I body is sane (PJE < 300 mm), and the
+time per stage (median seconds). The Stage I body fit is computed once
 per scene and shared by every row.
 """
 

@@ -103,13 +103,14 @@ def object_in_body(points_world: torch.Tensor, body_vertices: torch.Tensor, body
         scalar (m^2): the sum over points of depth^2; 0 with no point or no vertex.
     """
     pts = points_world.reshape(-1, 3)
+    zero = body_vertices.sum() * 0.0 + pts.sum() * 0.0  # keeps both in the autograd graph
     if pts.shape[0] == 0 or body_vertices.shape[0] == 0:
-        return body_vertices.sum() * 0.0 + pts.sum() * 0.0
+        return zero
     with torch.no_grad():
         dist, nearest = torch.cdist(pts.detach(), body_vertices.detach()).min(dim=1)
         near = dist < max_depth_m
     if not bool(near.any()):
-        return body_vertices.sum() * 0.0 + pts.sum() * 0.0
+        return zero
     idx = nearest[near]
     offset = pts[near] - body_vertices[idx]
     depth = torch.relu(-(offset * body_normals[idx].detach()).sum(dim=-1))
