@@ -112,6 +112,8 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
         variants[f"w/o {term}"] = replace(base, joint=joint, stage1=stage1)
     variants["paper lambda6 = 1e2"] = replace(base, joint=replace(base.joint, body_penetration=1e2))
     variants["w/o object-in-body"] = replace(base, joint=replace(base.joint, object_in_body=False))
+    variants["w/o body on floor"] = replace(base, joint=replace(base.joint, body_on_floor=False))
+    variants["scene fixed in Stage II"] = replace(base, joint=replace(base.joint, optimise_scene=False))
     variants["floor fixed in Stage II"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=False))
     variants["paper schedule 20x(3,10)"] = replace(base, joint=replace(
         base.joint, outer_iterations=20, body_iterations=3, scene_iterations=10))

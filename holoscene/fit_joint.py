@@ -25,6 +25,10 @@ chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the REA
   floor (from box bottoms and size priors) and the body's depth are both uncertain, and the
   joint term lets each pull the other (at lambda6 = 1e2, median PJE 218 mm without it, 168 with);
 - body-scene penetration also counts object surface inside the body (``object_in_body``);
+- before the first round the body is rescaled about the camera onto the floor
+  (``body_on_floor``): Stage I gives every body the mean height, so its depth is off by the
+  person's height ratio (on the 30 scenes the Stage I depth error tracked the height error with
+  r = 0.93), and lambda4 alone moved the floor to the body rather than the body to the floor;
 - the joint sums over body vertices run on a subsample scaled by its stride, restricted each
   round to vertices near an object or among the lowest.
 
@@ -35,12 +39,13 @@ the fixed camera rotation.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 
 import torch
 
-from holoscene.body.model import CONTACT_REGIONS, BodyModel, BodyOutput, BodyParams
+from holoscene.body.model import CONTACT_REGIONS, BodyModel, BodyOutput, BodyParams, rescale_body
 from holoscene.camera import Intrinsics, world_from_cam
 from holoscene.fit_body import (
     BodyFitConfig,
@@ -105,6 +110,12 @@ class JointFitConfig:
     #: let the body-scene penetration term move the objects as well as the body (the paper's
     #: joint step). Off, the body alone stayed inside its chair even at lambda6 = 1e4.
     penetration_moves_scene: bool = True
+    #: before the first round, rescale the body about the camera (height and depth together, the
+    #: image unchanged: :func:`holoscene.body.model.rescale_body`) so that its soles meet the
+    #: floor (:func:`floor_depth_factor`). The Stage I body has the population's mean height, so
+    #: its depth is off by the person's height ratio; lambda4 alone moved the floor to the body.
+    body_on_floor: bool = True
+    max_rescale: float = 0.25       #: bound on |log factor| of that rescale
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -168,6 +179,27 @@ def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torc
     sparse = torch.arange(0, model.num_vertices, config.vertex_stride)
     subset = torch.unique(torch.cat([sparse, contact[::config.contact_stride]]))
     return _Body(model, params, terms, subset, torch.isin(subset, contact), rot, subset, torch.isin(subset, contact))
+
+
+def floor_depth_factor(sole_points_world: torch.Tensor, floor_y: float, lowest: int = 20) -> float:
+    """How much farther (> 1) or nearer (< 1) the body must be for its soles to meet the floor.
+
+    The support point is the mean of the ``lowest`` sole points; along its camera ray (the
+    camera sits at the world origin) it meets the floor y = ``floor_y`` at ``factor`` times its
+    distance.
+
+    Args:
+        sole_points_world: (S, 3) sole vertices (world frame, metres).
+        floor_y: the floor's world height (metres, negative: below the camera).
+
+    Returns:
+        the factor; 1.0 when the support point is not below the camera.
+    """
+    pts = sole_points_world.double()
+    low = pts[torch.argsort(pts[:, 1])[:lowest]].mean(dim=0)
+    if float(low[1]) > -1e-3:
+        return 1.0
+    return float(floor_y) / float(low[1])
 
 
 def _refresh(body: _Body, state: SceneState, config: JointFitConfig) -> None:
@@ -263,11 +295,19 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         intr: intrinsics. body: (model, Stage I fit, its within-body objective) or None.
     """
     t0 = time.perf_counter()
-    b = None
+    b, rescale = None, 1.0
     if body is not None:
         model, fit, terms = body
         rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
         b = _make_body(model, fit.params.detach(), terms, rot, config)
+        if config.body_on_floor:
+            with torch.no_grad():
+                soles = model(b.params).vertices[0][model.region_vertex_ids("soles")] @ rot.T
+            factor = floor_depth_factor(soles, float(state.floor_y))
+            factor = math.exp(max(-config.max_rescale, min(config.max_rescale, math.log(factor))))
+            b.params = rescale_body(model, b.params, factor)
+            rescale = factor
+            logger.debug("stage II: body rescaled by %.3f to stand on the floor", factor)
     leaves = [state.centre, state.log_size, state.floor_y]
     for p in leaves:
         p.requires_grad_(True)
@@ -289,5 +329,5 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
     for p in leaves:
         p.requires_grad_(False)
     log = {"seconds": time.perf_counter() - t0, "body_seconds": body_s, "scene_seconds": scene_s,
-           "body_evaluations": evaluations}
+           "body_evaluations": evaluations, "body_rescale": rescale}
     return (b.params if b is not None else None), log

@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-
 #: Contact regions every backend provides (PROX's candidate contact areas).
 CONTACT_REGIONS: tuple[str, ...] = ("soles", "seat", "thighs_back", "back", "hands")
 
@@ -181,3 +180,49 @@ def root_up(model: BodyModel, params: BodyParams) -> np.ndarray:
           - kp[INDEX["right_ankle"]])
     up = rot @ (up / up.norm())
     return up.numpy()
+
+
+def rest_height(model: BodyModel, shape: torch.Tensor) -> torch.Tensor:
+    """Standing height (m, scalar tensor, differentiable in ``shape``): the vertical extent of the
+    ``"standing"`` mode at zero root orientation for (S,) shape coefficients."""
+    rest = BodyParams(global_orient=torch.zeros(1, 3), transl=torch.zeros(1, 3),
+                      body_pose=model.modes["standing"][None].to(torch.float32),
+                      shape=shape.reshape(1, -1).to(torch.float32))
+    y = model(rest).vertices[0, :, 1]
+    return y.max() - y.min()
+
+
+def rescale_body(model: BodyModel, params: BodyParams, factor: float, iterations: int = 3) -> BodyParams:
+    """The body (batch entry 0) made ``factor`` times as tall and moved ``factor`` times as far
+    from the camera: what a scaled copy about the camera centre would be, which projects to the
+    same image. From 2D keypoints alone a body's size and depth are one unknown (its fit takes
+    the mean height); a floor or a seat seen in the scene can fix it.
+
+    The shape moves along the gradient of :func:`rest_height` (the smallest change of the shape
+    coefficients, whose prior is isotropic, that gives the height; a few Newton steps); the
+    translation then puts the vertex centroid at ``factor`` times its old position (camera frame).
+    Pose and orientation are kept.
+
+    Args:
+        params: the body (camera frame). factor: height and depth ratio (> 0).
+
+    Returns:
+        new detached parameters (batch of one).
+    """
+    if not factor > 0:
+        raise ValueError(f"factor must be positive, got {factor}")
+    one = params.select(0).detach()
+    shape0 = one.shape[0].to(torch.float32)
+    target = float(rest_height(model, shape0).detach()) * factor
+    shape = shape0.clone()
+    for _ in range(iterations):
+        s = shape.clone().requires_grad_(True)
+        h = rest_height(model, s)
+        (grad,) = torch.autograd.grad(h, s)
+        step = (target - float(h.detach())) / max(float(grad.pow(2).sum()), 1e-12)
+        shape = (shape + step * grad).detach()
+    with torch.no_grad():
+        before = model(one).vertices[0].mean(dim=0)
+        moved = one.with_(shape=shape[None].to(one.shape.dtype))
+        after = model(moved).vertices[0].mean(dim=0)
+    return moved.with_(transl=(one.transl + (factor * before - after).to(one.transl.dtype)[None]).detach())

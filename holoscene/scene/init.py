@@ -56,8 +56,12 @@ class SceneInitConfig:
     default_pitch_sigma: float = 0.15  #: floor solve: spread of the default pitch (radians) ...
     default_roll_sigma: float = 0.05   #: ... and roll (photos are mostly level)
     body_roll_sigma: float = 0.02      #: spread of a body's roll (its up axis in the image plane) ...
-    standing_pitch_sigma: float = 0.05  #: ... and of a standing body's pitch (ankles to shoulders) ...
-    seated_pitch_sigma: float = 0.07   #: ... and of another body's pitch (from its root frame)
+    #: ... and of a standing body's pitch (ankles to shoulders) and another body's (its root
+    #: frame). A 2D fit sees a body's lean toward the camera poorly: on the 30 benchmark scenes
+    #: the Stage I body's pitch was off by 4.8 deg RMS standing and 5.6 deg seated (0.05 / 0.07
+    #: here gave a camera pitch error of 2.25 deg, 0.10 gives 1.90).
+    standing_pitch_sigma: float = 0.10
+    seated_pitch_sigma: float = 0.10
     yaw_prior_cost: float = 0.5       #: floor solve: cost per radian of |yaw| (ties: face the camera)
     room_height_m: float = 2.6
     layout_margin_m: float = 0.3

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from holoscene.camera import Intrinsics
-from holoscene.fit_joint import JointFitConfig, fit_joint, without
+from holoscene.fit_joint import JointFitConfig, fit_joint, floor_depth_factor, without
 from holoscene.fit_scene import SceneFitConfig, SceneState, fit_scene_stage1
 from holoscene.losses.scene import projected_boxes
 from holoscene.scene.boxes import box_corners_world, world_to_cam
@@ -147,3 +147,11 @@ def test_a_sitting_body_turns_its_seat_and_a_standing_one_does_not():
     far = _body_keypoints_cam((est[seat, 0], est[seat, 2] + 1.5), facing, 0.5)  # sitting on nothing we know
     _, same_yaw = seat_from_body(est, yaw, boxes, sizes, INTR, PITCH, ROLL, FLOOR, far, cfg)
     np.testing.assert_array_equal(same_yaw, yaw)
+
+
+def test_floor_depth_factor_meets_the_floor_along_the_ray():
+    soles = torch.tensor([[0.2, -1.2, 3.0]] * 20 + [[0.2, -1.0, 3.0]] * 50)  # 20 lowest at y = -1.2
+    factor = floor_depth_factor(soles, floor_y=-1.5)
+    assert factor == pytest.approx(1.25)
+    assert float((soles[:20] * factor)[:, 1].mean()) == pytest.approx(-1.5)
+    assert floor_depth_factor(torch.tensor([[0.0, 0.2, 2.0]]), floor_y=-1.5) == 1.0  # not below the camera

@@ -141,3 +141,31 @@ def test_unknown_category_becomes_a_generic_box(model, caplog):
     rec = reconstruct(parse_detections(doc), model, FAST)
     assert rec.categories[0] == "other" and rec.templates[0].name == "other/box"
     assert "hoverboard" in caplog.text
+
+
+def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
+    """With no Stage II rounds the body is only rescaled: its soles meet the floor, its image
+    stays; switched off, it is the Stage I body."""
+    from holoscene.camera import world_from_cam
+    from holoscene.fit_body import fit_people
+
+    detections = result[0]
+    body_fit = fit_people(detections, model, FAST.body)
+    soles = model.region_vertex_ids("soles").numpy()
+    out = {}
+    for on in (True, False):
+        joint = replace(FAST.joint, outer_iterations=0, body_on_floor=on)
+        out[on] = reconstruct(detections, model, replace(FAST, joint=joint), body_result=body_fit)
+    for on, r in out.items():
+        rot = world_from_cam(r.scene.pitch, r.scene.roll).numpy()
+        low = np.sort((r.bodies[0].vertices[soles] @ rot.T)[:, 1])[:20].mean()
+        gap = abs(low - r.scene.floor_y)
+        if on:
+            assert gap < 0.005
+        else:
+            assert gap > 0.01 and np.allclose(r.bodies[0].vertices, r.bodies_stage1[0].vertices)
+    on = out[True]
+    uv = lambda kp: kp[:, :2] / kp[:, 2:] * on.intrinsics.fx
+    assert np.abs(uv(on.bodies[0].keypoints) - uv(on.bodies_stage1[0].keypoints)).mean() < 1.5
+    depth_ratio = on.bodies[0].keypoints[:, 2].mean() / on.bodies_stage1[0].keypoints[:, 2].mean()
+    assert abs(depth_ratio - 1) > 0.01  # it moved (the Stage I soles were over 1 cm off the floor)
