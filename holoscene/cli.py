@@ -53,14 +53,25 @@ class ProgressBar:
         sys.stderr.flush()
 
 
-def _cmd_fit_body(args: argparse.Namespace) -> int:
+def _body_model(args: argparse.Namespace):
+    """The body model the command asked for: SMPL-X from ``--smplx-model FILE`` (the user's own
+    licensed file), else the default Anny body."""
+    if args.smplx_model:
+        from holoscene.body.smplx_model import SmplxBody
+
+        return SmplxBody(args.smplx_model)
     from holoscene.body.anny_model import get_anny_body
+
+    return get_anny_body()
+
+
+def _cmd_fit_body(args: argparse.Namespace) -> int:
     from holoscene.export import body_result_to_dict, write_body_meshes, write_json_atomic
     from holoscene.fit_body import BodyFitConfig, PersonFit, fit_people
     from holoscene.io import load_detections
 
     detections = load_detections(args.detections)
-    model = get_anny_body()
+    model = _body_model(args)
     result = fit_people(detections, model, BodyFitConfig(), ProgressBar())
     out = Path(args.out)
     data = body_result_to_dict(result, model.name)
@@ -110,7 +121,8 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     req = JobRequest(detections=detections, image=image,
                      options={"check": not args.no_check, "stage2": not args.stage1_only})
     validate_request(req)
-    summary = run_job(req, Path(args.out), ProgressBar(), mesh_library=args.mesh_library)
+    summary = run_job(req, Path(args.out), ProgressBar(), mesh_library=args.mesh_library,
+                      body_model=_body_model(args) if args.smplx_model else None)
     out = Path(args.out)
     result = json.loads((out / "result.json").read_text())
     cam = result.get("camera", {})
@@ -144,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detections", required=True, help="detections JSON (project format or OpenPose)")
     p.add_argument("--out", default="out", help="output directory (default: out)")
     p.add_argument("--mesh-format", choices=("glb", "obj"), default="glb")
+    p.add_argument("--smplx-model", metavar="FILE", help="an SMPL-X .npz model file of your own (licence: smpl-x.is.tue.mpg.de; "
+                                           "pip install -e '.[smplx]') instead of the default Anny body")
     p.set_defaults(func=_cmd_fit_body)
     p = sub.add_parser("serve", help="start the HTTP service (uvicorn; see README 'Service')")
     p.add_argument("--host", help="address to listen on (default: HOLOSCENE_HOST or 127.0.0.1)")
@@ -159,6 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-check", action="store_true", help="skip the physics check (report.json)")
     p.add_argument("--stage1-only", action="store_true", help="skip the joint Stage II")
     p.add_argument("--mesh-library", help="folder of <category>/*.obj|ply|glb meshes replacing the templates")
+    p.add_argument("--smplx-model", metavar="FILE", help="an SMPL-X .npz model file of your own (licence: smpl-x.is.tue.mpg.de; "
+                                           "pip install -e '.[smplx]') instead of the default Anny body")
     p.set_defaults(func=_cmd_reconstruct)
     return parser
 

@@ -19,10 +19,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from holoscene.errors import InputError, ModelUnavailableError
 from holoscene.io import Detections, parse_detections
+
+if TYPE_CHECKING:
+    from holoscene.body.model import BodyModel
 
 logger = logging.getLogger(__name__)
 
@@ -123,7 +126,7 @@ def validate_request(req: JobRequest) -> None:
 
 
 def run_job(req: JobRequest, out_dir: Path, progress: Progress | None = None,
-            mesh_library: str | None = None) -> dict:
+            mesh_library: str | None = None, body_model: BodyModel | None = None) -> dict:
     """Run a whole request; writes the files listed in the module docstring into ``out_dir``.
 
     Args:
@@ -132,6 +135,7 @@ def run_job(req: JobRequest, out_dir: Path, progress: Progress | None = None,
         progress: ``progress(stage, fraction)`` along the way.
         mesh_library: a trusted folder of user meshes replacing the templates (CLI only: a
             request never names a path).
+        body_model: the body model (CLI only, e.g. the user's SMPL-X); None: the default Anny.
 
     Returns:
         ``{"files": [...], "timings": {stage: seconds}, "people": n, "objects": n, "plausible"}``.
@@ -151,7 +155,7 @@ def run_job(req: JobRequest, out_dir: Path, progress: Progress | None = None,
     timings = {"detections": time.perf_counter() - t0}
     config = ReconstructConfig(stage2=options.stage2, mesh_library=mesh_library)
     with torch_threads(config.body.torch_threads):  # small tensors: one thread is fastest
-        rec = reconstruct(detections, get_anny_body(), config,
+        rec = reconstruct(detections, body_model or get_anny_body(), config,
                           lambda stage, f: report("reconstructed" if stage == "done" else stage, 0.02 + 0.88 * f))
     timings.update(rec.timings)  # stage1_body, scene_init, stage1_scene, stage2, total
     timings["body_fit"] = rec.timings.get("stage1_body", 0.0)

@@ -277,3 +277,22 @@ def test_standing_height_follows_the_scale_beta(model):
     shape = torch.zeros(10)
     shape[0] = 2.0
     assert standing_height_m(model, shape) / base == pytest.approx(1.1, rel=1e-5)
+
+
+def test_cli_reconstructs_with_a_users_smplx_file(tmp_path, model_path, model, anny_body, capsys):
+    import json
+
+    from holoscene.cli import main
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "scene_sitting.json"
+    out = tmp_path / "out"
+    code = main(["reconstruct", "--detections", str(example), "--smplx-model", str(model_path),
+                 "--out", str(out), "--no-check", "--stage1-only"])
+    assert code == 0
+    person = json.loads((out / "result.json").read_text())["people"][0]
+    assert person["num_vertices"] == model.num_vertices != anny_body.num_vertices  # SMPL-X's mesh
+    assert person["mean_keypoint_error_px"] < 40
+    code = main(["fit-body", "--detections", str(example), "--smplx-model", str(tmp_path / "none.npz"),
+                 "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err
+    assert code == 2 and "none.npz" in err and "smpl-x.is.tue.mpg.de" in err and "Traceback" not in err
