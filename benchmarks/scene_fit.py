@@ -115,8 +115,8 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
     variants["w/o body on floor"] = replace(base, joint=replace(base.joint, body_on_floor=False))
     variants["scene fixed in Stage II"] = replace(base, joint=replace(base.joint, optimise_scene=False))
     variants["floor fixed in Stage II"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=False))
-    variants["paper schedule 20x(3,10)"] = replace(base, joint=replace(
-        base.joint, outer_iterations=20, body_iterations=3, scene_iterations=10))
+    variants["5 long rounds 5x(12,40)"] = replace(base, joint=replace(
+        base.joint, outer_iterations=5, body_iterations=12, scene_iterations=40))
     variants["init w/o floor solve"] = replace(base, init=replace(base.init, floor_solve=False))
     return variants
 

@@ -14,8 +14,10 @@ Orientations (object yaws) and the camera (pitch, roll) stay fixed, as in the pa
 term is switched off by a weight of 0 (:func:`without`). Deviations, each a config field,
 chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the README):
 
-- schedule: 5 rounds of 12 L-BFGS body iterations and 40 Adam scene steps instead of the
-  paper's 20 short alternations (the same work; the body's depth moves further per round);
+- the schedule is the paper's, 20 rounds of 3 L-BFGS body iterations and 10 Adam scene steps.
+  (Before ``body_on_floor`` we ran 5 rounds of 12 and 40, which let the body's depth move
+  further per round; with the rescale the paper's short alternations are better on every
+  count: mean PJE 231 -> 197 mm, 3D IoU 32.3 -> 33.8 %, penetration under 2 cm in 83 -> 87 %);
 - lambda6 (body-scene penetration) is 1e3, not the paper's 1e2: with 1e2 a seated body stayed
   2-3 cm inside its chair (body vertices in objects under 2 cm in 73 % of scenes at 1e2, 90 %
   at 1e3; 1e4 pushed the chairs off their 2D boxes, 2D IoU 91 -> 81 % on the seated scenes);
@@ -73,9 +75,9 @@ class JointFitConfig:
     """Stage II settings. The lambdas default to the paper's values (lambda1..lambda5; lambda6
     is 1e3 against the paper's 1e2, see the module docstring)."""
 
-    outer_iterations: int = 5      #: body/scene rounds (the paper: 20)
-    body_iterations: int = 12      #: L-BFGS iterations per round
-    scene_iterations: int = 40     #: Adam steps per round
+    outer_iterations: int = 20     #: body/scene rounds (the paper's)
+    body_iterations: int = 3       #: L-BFGS iterations per round (the paper's)
+    scene_iterations: int = 10     #: Adam steps per round (the paper's)
     vertex_stride: int = 6         #: joint terms on every k-th body vertex ...
     contact_stride: int = 3        #: ... and every k-th contact-region vertex
     active_distance_m: float = 0.15  #: per round, only vertices this close to an object ...
@@ -99,9 +101,9 @@ class JointFitConfig:
     #: contact dragging furniture toward the body cost 2D and 3D IoU and pressed objects into the
     #: body (benchmarks/scene_fit.py); PROX, whose term this is, keeps the scene fixed.
     contact_moves_scene: bool = False
-    #: let the body-ground term move the floor (in the scene step) as well as the body. With the
-    #: longer body runs of this schedule it lowered mean and median PJE (250 -> 238, 218 -> 168 mm
-    #: at lambda6 = 1e2) for 1 point of 3D IoU; a wrong Stage I body can drag the floor.
+    #: let the body-ground term move the floor (in the scene step) as well as the body. Measured
+    #: before ``body_on_floor``, with 5 long rounds: it lowered mean and median PJE (250 -> 238,
+    #: 218 -> 168 mm at lambda6 = 1e2) for 1 point of 3D IoU; a wrong Stage I body can drag the floor.
     body_ground_moves_floor: bool = True
     #: count body-scene penetration both ways: body vertices inside objects (the paper's term)
     #: and object surface samples inside the body (a chair back through a torso leaves no body
