@@ -114,6 +114,7 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
     variants["w/o object-in-body"] = replace(base, joint=replace(base.joint, object_in_body=False))
     variants["w/o body on floor"] = replace(base, joint=replace(base.joint, body_on_floor=False))
     variants["scene fixed in Stage II"] = replace(base, joint=replace(base.joint, optimise_scene=False))
+    variants["objects off the floor in Stage II"] = replace(base, joint=replace(base.joint, objects_on_floor=False))
     variants["floor fixed in Stage II"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=False))
     variants["5 long rounds 5x(12,40)"] = replace(base, joint=replace(
         base.joint, outer_iterations=5, body_iterations=12, scene_iterations=40))

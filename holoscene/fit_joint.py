@@ -31,6 +31,10 @@ chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the REA
   (``body_on_floor``): Stage I gives every body the mean height, so its depth is off by the
   person's height ratio (on the 30 scenes the Stage I depth error tracked the height error with
   r = 0.93), and lambda4 alone moved the floor to the body rather than the body to the floor;
+- every box is kept standing on the floor after each scene step (``objects_on_floor``, as in
+  Stage I): lambda3 alone let the penetration term push a chair 7 cm into the floor rather than
+  lift its sitter; on the 30 scenes 3D IoU 33.8 -> 35.7 % (Stage I: 34.5), mean PJE 197 -> 201 mm,
+  penetration under 2 cm in 87 -> 80 % of scenes;
 - the joint sums over body vertices run on a subsample scaled by its stride, restricted each
   round to vertices near an object or among the lowest.
 
@@ -117,6 +121,10 @@ class JointFitConfig:
     #: floor (:func:`floor_depth_factor`). The Stage I body has the population's mean height, so
     #: its depth is off by the person's height ratio; lambda4 alone moved the floor to the body.
     body_on_floor: bool = True
+    #: keep every box standing on the floor after each scene step (as Stage I does). Ours: with
+    #: lambda3 alone the penetration term pushed a chair 7 cm into the floor rather than lift
+    #: the body sitting in it (the bundled example; the physics check flagged it).
+    objects_on_floor: bool = True
     max_rescale: float = 0.25       #: bound on |log factor| of that rescale
 
     def weights(self) -> dict[str, float]:
@@ -286,6 +294,9 @@ def _scene_step(body: _Body | None, state: SceneState, intr: Intrinsics, opt: to
                                       else replace(config, contact=0.0)))
         weighted_sum(terms, weights).backward()
         opt.step()
+        if config.objects_on_floor:
+            with torch.no_grad():
+                state.centre[:, 1] = state.floor_y + state.size()[:, 1] / 2
 
 
 def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, PersonFit, BodyTerms] | None,

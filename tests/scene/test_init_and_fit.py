@@ -95,13 +95,18 @@ def test_stage2_without_a_body_puts_objects_on_the_floor():
     state = _state(lifted, np.array(SIZES[:2]) * 0.93, boxes, YAWS[:2], FLOOR, prior=SIZES[:2])
     bottom = lambda: (state.centre[:, 1] - state.size()[:, 1] / 2).detach().numpy()
     gap_before = np.abs(bottom() - FLOOR).mean()
-    cfg = replace(JointFitConfig(), outer_iterations=20, scene_iterations=20, lr_floor=0.0)
+    # lambda3 alone (the hard on-floor constraint off)
+    cfg = replace(JointFitConfig(), outer_iterations=20, scene_iterations=20, lr_floor=0.0, objects_on_floor=False)
     fit_joint(state, INTR, None, cfg)
     assert np.abs(bottom() - FLOOR).mean() < 0.4 * gap_before
     state2 = _state(lifted, np.array(SIZES[:2]) * 0.93, boxes, YAWS[:2], FLOOR, prior=SIZES[:2])
     fit_joint(state2, INTR, None, without(replace(cfg, size_prior=0.0), "object_ground"))
     b2 = (state2.centre[:, 1] - state2.size()[:, 1] / 2).detach().numpy()
     assert np.abs(b2 - FLOOR).mean() > 0.8 * gap_before  # switched off: nothing pulls them down
+    state3 = _state(lifted, np.array(SIZES[:2]) * 0.93, boxes, YAWS[:2], FLOOR, prior=SIZES[:2])
+    fit_joint(state3, INTR, None, without(replace(cfg, size_prior=0.0, objects_on_floor=True), "object_ground"))
+    b3 = (state3.centre[:, 1] - state3.size()[:, 1] / 2).detach().numpy()
+    assert np.abs(b3 - FLOOR).max() < 1e-5  # the default keeps every box standing on the floor
 
 
 def test_without_rejects_unknown_terms():
