@@ -53,6 +53,10 @@ class ProgressBar:
         sys.stderr.flush()
 
 
+_SMPLX_HELP = ("an SMPL-X .npz model file of your own (licence: smpl-x.is.tue.mpg.de; "
+               "pip install -e '.[smplx]') instead of the default Anny body")
+
+
 def _body_model(args: argparse.Namespace):
     """The body model the command asked for: SMPL-X from ``--smplx-model FILE`` (the user's own
     licensed file), else the default Anny body."""
@@ -156,8 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detections", required=True, help="detections JSON (project format or OpenPose)")
     p.add_argument("--out", default="out", help="output directory (default: out)")
     p.add_argument("--mesh-format", choices=("glb", "obj"), default="glb")
-    p.add_argument("--smplx-model", metavar="FILE", help="an SMPL-X .npz model file of your own (licence: smpl-x.is.tue.mpg.de; "
-                                           "pip install -e '.[smplx]') instead of the default Anny body")
+    p.add_argument("--smplx-model", metavar="FILE", help=_SMPLX_HELP)
     p.set_defaults(func=_cmd_fit_body)
     p = sub.add_parser("serve", help="start the HTTP service (uvicorn; see README 'Service')")
     p.add_argument("--host", help="address to listen on (default: HOLOSCENE_HOST or 127.0.0.1)")
@@ -173,8 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-check", action="store_true", help="skip the physics check (report.json)")
     p.add_argument("--stage1-only", action="store_true", help="skip the joint Stage II")
     p.add_argument("--mesh-library", help="folder of <category>/*.obj|ply|glb meshes replacing the templates")
-    p.add_argument("--smplx-model", metavar="FILE", help="an SMPL-X .npz model file of your own (licence: smpl-x.is.tue.mpg.de; "
-                                           "pip install -e '.[smplx]') instead of the default Anny body")
+    p.add_argument("--smplx-model", metavar="FILE", help=_SMPLX_HELP)
     p.set_defaults(func=_cmd_reconstruct)
     return parser
 

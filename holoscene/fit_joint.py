@@ -121,11 +121,11 @@ class JointFitConfig:
     #: floor (:func:`floor_depth_factor`). The Stage I body has the population's mean height, so
     #: its depth is off by the person's height ratio; lambda4 alone moved the floor to the body.
     body_on_floor: bool = True
+    max_rescale: float = 0.25       #: bound on |log factor| of that rescale
     #: keep every box standing on the floor after each scene step (as Stage I does). Ours: with
     #: lambda3 alone the penetration term pushed a chair 7 cm into the floor rather than lift
     #: the body sitting in it (the bundled example; the physics check flagged it).
     objects_on_floor: bool = True
-    max_rescale: float = 0.25       #: bound on |log factor| of that rescale
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -295,8 +295,7 @@ def _scene_step(body: _Body | None, state: SceneState, intr: Intrinsics, opt: to
         weighted_sum(terms, weights).backward()
         opt.step()
         if config.objects_on_floor:
-            with torch.no_grad():
-                state.centre[:, 1] = state.floor_y + state.size()[:, 1] / 2
+            state.stand_on_floor()
 
 
 def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, PersonFit, BodyTerms] | None,

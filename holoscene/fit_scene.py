@@ -110,6 +110,12 @@ class SceneState:
         """(O, 8, 3) box corners in the camera frame."""
         return world_to_cam(box_corners_world(self.centre, self.size(), self.yaw), self.pitch, self.roll)
 
+    def stand_on_floor(self) -> None:
+        """Put every box's bottom on the floor (in place, outside autograd): centre y =
+        floor_y + half the height."""
+        with torch.no_grad():
+            self.centre[:, 1] = self.floor_y + self.size()[:, 1] / 2
+
     def outline_cam(self) -> torch.Tensor:
         """(O, P, 3) the placed templates' outline points in the camera frame (their projections
         bound each object's image box)."""
@@ -171,8 +177,7 @@ def fit_scene_stage1(state: SceneState, intr: Intrinsics, config: SceneFitConfig
         loss.backward()
         opt.step()
         if config.objects_on_floor:
-            with torch.no_grad():
-                state.centre[:, 1] = state.floor_y + state.size()[:, 1] / 2
+            state.stand_on_floor()
     for p in leaves:
         p.requires_grad_(False)
     with torch.no_grad():
