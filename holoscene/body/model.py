@@ -160,6 +160,14 @@ def axis_angle_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
     return eye + a[..., None] * k + b[..., None] * (k @ k)
 
 
+def standing_rest(model: BodyModel, shape: torch.Tensor) -> BodyParams:
+    """A batch of one: the ``"standing"`` mode at zero root orientation and translation with
+    (S,) shape coefficients (float32; the shape keeps its autograd graph)."""
+    return BodyParams(global_orient=torch.zeros(1, 3), transl=torch.zeros(1, 3),
+                      body_pose=model.modes["standing"][None].to(torch.float32),
+                      shape=shape.reshape(1, -1).to(torch.float32))
+
+
 def root_up(model: BodyModel, params: BodyParams) -> np.ndarray:
     """(3,) unit up axis of the body's root frame in the camera frame (batch entry 0).
 
@@ -170,11 +178,8 @@ def root_up(model: BodyModel, params: BodyParams) -> np.ndarray:
     """
     from holoscene.body.keypoints import INDEX
 
-    rest = BodyParams(global_orient=torch.zeros(1, 3), transl=torch.zeros(1, 3),
-                      body_pose=model.modes["standing"][None].to(torch.float32),
-                      shape=params.shape[:1].detach().to(torch.float32))
     with torch.no_grad():
-        kp = model(rest).keypoints[0].double()
+        kp = model(standing_rest(model, params.shape[0].detach())).keypoints[0].double()
         rot = axis_angle_to_matrix(params.global_orient[0].detach().double())
     up = (kp[INDEX["left_shoulder"]] + kp[INDEX["right_shoulder"]] - kp[INDEX["left_ankle"]]
           - kp[INDEX["right_ankle"]])
@@ -185,10 +190,7 @@ def root_up(model: BodyModel, params: BodyParams) -> np.ndarray:
 def rest_height(model: BodyModel, shape: torch.Tensor) -> torch.Tensor:
     """Standing height (m, scalar tensor, differentiable in ``shape``): the vertical extent of the
     ``"standing"`` mode at zero root orientation for (S,) shape coefficients."""
-    rest = BodyParams(global_orient=torch.zeros(1, 3), transl=torch.zeros(1, 3),
-                      body_pose=model.modes["standing"][None].to(torch.float32),
-                      shape=shape.reshape(1, -1).to(torch.float32))
-    y = model(rest).vertices[0, :, 1]
+    y = model(standing_rest(model, shape)).vertices[0, :, 1]
     return y.max() - y.min()
 
 
