@@ -143,6 +143,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
     report = progress or (lambda stage, fraction: None)
     timings: dict[str, float] = {}
     t = t_start = time.perf_counter()
+    reused = body_result is not None
     if body_result is None and detections.people:
         body_result = fit_people(detections, model, config.body,
                                  lambda stage, f: report(f"stage1_body: {stage}", 0.4 * f))
@@ -175,8 +176,8 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
         timings.update({f"stage2_{k}": v for k, v in log.items() if k.endswith("seconds")})
     timings["stage2"] = time.perf_counter() - t
     _refresh_layout(state, bodies, config.init)
-    timings["total"] = time.perf_counter() - t_start + (timings["stage1_body"] if body_result is not None and
-                                                         timings["stage1_body"] == body_result.seconds else 0.0)
+    # a reused body fit took its time elsewhere: count it once
+    timings["total"] = time.perf_counter() - t_start + (body_result.seconds if reused else 0.0)
     report("done", 1.0)
     return Reconstruction(detections.intrinsics, tuple(categories), tuple(o.category for o in detections.objects),
                           tuple(templates), scene_init, scene_stage1, _snapshot(state), bodies_stage1,

@@ -204,7 +204,13 @@ class AnnyBody(BodyModel):
         dominant = model.vertex_bone_indices.gather(
             1, model.vertex_bone_weights.argmax(1, keepdim=True)).squeeze(1)
         self.register_buffer("vertex_bone", dominant.long())
+        # vertex-major blend shapes (V*3, A): a vertex subset is then a cheap row gather and its
+        # rest positions one (B, A) @ (A, V'*3) product (the (A, V, 3) layout gathers strided
+        # columns: 2.7 ms forward and 2.7 ms backward for 1.7k vertices, against 0.6 / 0.9)
+        self.register_buffer("_shapes_vm", model.blendshapes.to(torch.float32).permute(1, 2, 0)
+                             .reshape(-1, model.blendshapes.shape[0]).contiguous())
         self._labels = labels
+        self._shape_memo: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
 
     @property
     def num_vertices(self) -> int:
@@ -275,13 +281,33 @@ class AnnyBody(BodyModel):
             poses = torch.cat([root[:, None], poses[:, 1:]], dim=1)
         return poses
 
+    def _shape_terms(self, shape: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, A) blend-shape coefficients and (B, J, 4, 4) rest bone poses of ``shape``.
+
+        They depend on the shape alone, and the fit's early stages (and every evaluation without
+        gradients) pose many times with one fixed shape: then the last result is reused (a
+        third of a forward pass and more of its backward). A shape that needs gradients is
+        always recomputed.
+        """
+        if shape.requires_grad:
+            coeffs = self._coefficients(shape)
+            return coeffs, self._rest_bone_poses(coeffs)
+        memo = self._shape_memo
+        if memo is not None and memo[0].shape == shape.shape and torch.equal(memo[0], shape):
+            return memo[1], memo[2]
+        with torch.no_grad():
+            coeffs = self._coefficients(shape)
+            bones = self._rest_bone_poses(coeffs)
+        self._shape_memo = (shape.detach().clone(), coeffs, bones)  # one tuple: safe across threads
+        return coeffs, bones
+
     def _rest_vertices(self, coeffs: torch.Tensor, vertex_ids: torch.Tensor | None) -> torch.Tensor:
         """(B, A) coefficients -> (B, V', 3) rest vertices (all, or ``vertex_ids``)."""
-        m = self._anny
-        template, shapes = m.template_vertices, m.blendshapes
+        template, shapes = self._anny.template_vertices, self._shapes_vm.view(-1, 3, self._shapes_vm.shape[1])
         if vertex_ids is not None:
-            template, shapes = template[vertex_ids], shapes[:, vertex_ids]
-        return template[None] + torch.einsum("ba,avd->bvd", coeffs, shapes)
+            template, shapes = template[vertex_ids], shapes[vertex_ids]
+        offsets = coeffs @ shapes.reshape(-1, shapes.shape[-1]).T  # (B, V'*3)
+        return template[None] + offsets.reshape(coeffs.shape[0], -1, 3)
 
     def forward(self, params: BodyParams, vertex_ids: torch.Tensor | None = None) -> BodyOutput:
         """Pose the body.
@@ -294,10 +320,10 @@ class AnnyBody(BodyModel):
             :class:`BodyOutput`, camera frame, metres.
         """
         b = params.batch_size
-        coeffs = self._coefficients(params.shape)
+        coeffs, rest_bones = self._shape_terms(params.shape)
         delta = torch.eye(4, dtype=params.transl.dtype).repeat(b, self._anny.bone_count, 1, 1)
         delta[:, self._free_index, :3, :3] = axis_angle_to_matrix(params.body_pose)
-        transforms, bone_poses = self._anny.get_bone_transforms(delta, self._rest_bone_poses(coeffs))
+        transforms, bone_poses = self._anny.get_bone_transforms(delta, rest_bones)
         # keypoint_k = sum_v W_kv sum_j w_vj T_j [v; 1] = sum_j T_j (S @ [v; 1])_kj with the
         # rest vertices v linear in the coefficients, so S @ v is a small precomputed product:
         # exact, and it never blends or skins the thousands of vertices the regressor reads.

@@ -41,6 +41,25 @@ def test_matches_anny_forward_at_a_random_pose(anny_body):
     assert torch.allclose(body(p, vertex_ids=subset).vertices, out.vertices[:, subset], atol=1e-6)
 
 
+def test_fixed_shape_reuse_never_goes_stale_and_keeps_gradients(anny_body):
+    """The shape-only terms are reused for a repeated fixed shape; a new shape, an in-place
+    edit or a shape that needs gradients must still get its own body."""
+    body = anny_body
+    g = torch.Generator().manual_seed(5)
+    p = body.zero_params(2)
+    p.body_pose = torch.rand(p.body_pose.shape, generator=g) - 0.5
+    p.shape = torch.randn(2, 6, generator=g)
+    first = body(p).vertices
+    p.shape[0, 1] += 1.0  # in place: same tensor, other values
+    edited = body(p).vertices
+    assert (edited[0] - first[0]).abs().max() > 0.01 and torch.equal(edited[1], first[1])
+    body._shape_memo = None
+    assert torch.equal(body(p).vertices, edited)  # recomputed from scratch: the same numbers
+    shape = p.shape.clone().requires_grad_(True)
+    body(p.with_(shape=shape)).vertices[:, :, 1].sum().backward()
+    assert shape.grad is not None and shape.grad.abs().max() > 1e-3
+
+
 def test_rest_body_is_upright_and_faces_the_camera(anny_body):
     out = anny_body(anny_body.zero_params(1))
     kp = out.keypoints[0]

@@ -109,6 +109,19 @@ def test_body_alone_works_without_objects(model):
     assert rec.scene.floor_y < 0  # the floor comes from the feet
 
 
+def test_total_time_counts_the_body_fit_once(model):
+    import time
+
+    detections = load_detections(EXAMPLE)
+    start = time.perf_counter()
+    rec = reconstruct(detections, model, FAST)
+    wall = time.perf_counter() - start
+    t = rec.timings
+    parts = t["stage1_body"] + t["scene_init"] + t["stage1_scene"] + t["stage2"]
+    assert t["stage1_body"] > 0.05
+    assert parts - 1e-3 <= t["total"] <= wall + 1e-3  # was wall + stage1_body: the fit counted twice
+
+
 def test_objects_without_a_body(model):
     doc = json.loads(EXAMPLE.read_text())
     doc["people"] = []
