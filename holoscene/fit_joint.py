@@ -239,15 +239,23 @@ def _joint_terms(state: SceneState, verts_world: torch.Tensor, body: _Body,
     scaled by the subsampling stride so that they estimate the paper's sums over all vertices."""
     size = state.size()
     out = {"body_ground": LJ.body_ground(verts_world, state.floor_y)}
+    if not state.num_objects:
+        zero = verts_world.sum() * 0.0
+        out.update({k: zero for k, w in (("contact", config.contact), ("body_penetration", config.body_penetration)) if w})
+        return out
+    if not (config.contact or config.body_penetration):
+        return out
+    # one sampling of the objects' distance fields serves both terms (the contact vertices are
+    # most of the active subset)
+    dist, normal = sdf_and_normal_to_boxes(verts_world, state.grids, state.half_extent, state.centre, size,
+                                           state.yaw)
     if config.contact:
         mask = body.is_contact
-        out["contact"] = config.contact_stride * LJ.contact(
-            verts_world[mask], body.normals[mask], state.grids, state.half_extent, state.centre, size,
-            state.yaw, config.contact_rho, config.contact_max_angle_deg)
+        out["contact"] = config.contact_stride * LJ.contact_from_sdf(
+            dist[:, mask], normal[:, mask], body.normals[mask], config.contact_rho, config.contact_max_angle_deg)
     if config.body_penetration:
-        out["body_penetration"] = config.vertex_stride * LJ.body_scene_penetration(
-            verts_world, state.grids, state.half_extent, state.centre, size, state.yaw)
-        if config.object_in_body and state.num_objects:
+        out["body_penetration"] = config.vertex_stride * LJ.penetration_from_sdf(dist)
+        if config.object_in_body:
             surface = place_points(state.surface, state.centre, size, state.yaw)
             out["body_penetration"] = out["body_penetration"] + LJ.object_in_body(
                 surface, verts_world, body.normals)

@@ -32,6 +32,22 @@ def geman_mcclure(residual: torch.Tensor, rho: float) -> torch.Tensor:
     return rho**2 * sq / (sq + rho**2)
 
 
+def contact_from_sdf(distance: torch.Tensor, scene_normal: torch.Tensor, normals_world: torch.Tensor,
+                     rho: float = 0.05, max_angle_deg: float = 45.0) -> torch.Tensor:
+    """:func:`contact` on signed distances already sampled: (O, P) ``distance`` (metres) and
+    (O, P, 3) ``scene_normal`` of P points to O objects, (P, 3) the points' own unit normals."""
+    if distance.shape[0] == 0 or distance.shape[1] == 0:
+        return distance.sum() * 0.0
+    nearest = distance.abs().argmin(dim=0)  # (P,) the nearest object per vertex
+    idx = torch.arange(distance.shape[1])
+    d = distance[nearest, idx]
+    n_scene = scene_normal[nearest, idx]
+    facing = (n_scene * normals_world).sum(dim=-1) < -math.cos(math.radians(max_angle_deg))
+    # attraction from outside only: a vertex inside an object is the penetration term's business,
+    # so contact pulls surfaces together without pressing them into each other
+    return (geman_mcclure(torch.relu(d), rho) * facing.detach().to(d.dtype)).sum()
+
+
 def contact(points_world: torch.Tensor, normals_world: torch.Tensor, grids: torch.Tensor,
             half_extent: float, centre: torch.Tensor, size: torch.Tensor, yaw: torch.Tensor,
             rho: float = 0.05, max_angle_deg: float = 45.0) -> torch.Tensor:
@@ -55,14 +71,12 @@ def contact(points_world: torch.Tensor, normals_world: torch.Tensor, grids: torc
     if centre.shape[0] == 0 or points_world.shape[0] == 0:
         return points_world.sum() * 0.0
     dist, normal = sdf_and_normal_to_boxes(points_world, grids, half_extent, centre, size, yaw)
-    nearest = dist.abs().argmin(dim=0)  # (P,) the nearest object per vertex
-    idx = torch.arange(points_world.shape[0])
-    d = dist[nearest, idx]
-    n_scene = normal[nearest, idx]
-    facing = (n_scene * normals_world).sum(dim=-1) < -math.cos(math.radians(max_angle_deg))
-    # attraction from outside only: a vertex inside an object is the penetration term's business,
-    # so contact pulls surfaces together without pressing them into each other
-    return (geman_mcclure(torch.relu(d), rho) * facing.detach().to(d.dtype)).sum()
+    return contact_from_sdf(dist, normal, normals_world, rho, max_angle_deg)
+
+
+def penetration_from_sdf(distance: torch.Tensor) -> torch.Tensor:
+    """:func:`body_scene_penetration` on (O, V) signed distances already sampled (metres)."""
+    return (torch.relu(-distance) ** 2).sum()
 
 
 def body_scene_penetration(vertices_world: torch.Tensor, grids: torch.Tensor, half_extent: float,
@@ -80,7 +94,14 @@ def body_scene_penetration(vertices_world: torch.Tensor, grids: torch.Tensor, ha
     if centre.shape[0] == 0:
         return vertices_world.sum() * 0.0
     dist, _ = sdf_and_normal_to_boxes(vertices_world, grids, half_extent, centre, size, yaw)
-    return (torch.relu(-dist) ** 2).sum()
+    return penetration_from_sdf(dist)
+
+
+def _within_box(points: torch.Tensor, others: torch.Tensor, margin: float) -> torch.Tensor:
+    """(N,) bool: which of (N, 3) ``points`` lie in the axis-aligned box of (M, 3) ``others``
+    grown by ``margin`` on every side."""
+    lo, hi = others.min(dim=0).values - margin, others.max(dim=0).values + margin
+    return ((points >= lo) & (points <= hi)).all(dim=1)
 
 
 def object_in_body(points_world: torch.Tensor, body_vertices: torch.Tensor, body_normals: torch.Tensor,
@@ -107,11 +128,21 @@ def object_in_body(points_world: torch.Tensor, body_vertices: torch.Tensor, body
     if pts.shape[0] == 0 or body_vertices.shape[0] == 0:
         return zero
     with torch.no_grad():
-        dist, nearest = torch.cdist(pts.detach(), body_vertices.detach()).min(dim=1)
+        # exact pruning before the (M, V) distance matrix: a point can be within max_depth of a
+        # vertex only inside the body's box grown by max_depth, and the nearest vertex of such
+        # a point lies inside those points' box grown by max_depth
+        p, v = pts.detach(), body_vertices.detach()
+        cand = _within_box(p, v, max_depth_m).nonzero().squeeze(1)
+        if cand.numel() == 0:
+            return zero
+        verts_idx = _within_box(v, p[cand], max_depth_m).nonzero().squeeze(1)
+        if verts_idx.numel() == 0:  # inside the body's box yet far from every vertex
+            return zero
+        dist, nearest = torch.cdist(p[cand], v[verts_idx]).min(dim=1)
         near = dist < max_depth_m
-    if not bool(near.any()):
-        return zero
-    idx = nearest[near]
-    offset = pts[near] - body_vertices[idx]
+        if not bool(near.any()):
+            return zero
+        points_idx, idx = cand[near], verts_idx[nearest[near]]
+    offset = pts[points_idx] - body_vertices[idx]
     depth = torch.relu(-(offset * body_normals[idx].detach()).sum(dim=-1))
     return (depth**2).sum()

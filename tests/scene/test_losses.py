@@ -169,3 +169,40 @@ def test_object_in_body_against_a_ball_and_its_gradient():
     assert float(verts.grad.abs().sum()) > 0.0
     none = LJ.object_in_body(torch.zeros(0, 3, dtype=torch.float64), verts, normals)
     assert float(none) == 0.0
+
+
+def _object_in_body_reference(pts, verts, normals, max_depth=0.25):
+    """Brute force: the full (M, V) distance matrix, no pruning."""
+    d = ((pts[:, None, :] - verts[None]) ** 2).sum(-1).sqrt()
+    dist, nearest = d.min(dim=1)
+    near = dist < max_depth
+    depth = torch.relu(-((pts[near] - verts[nearest[near]]) * normals[nearest[near]]).sum(-1))
+    return (depth**2).sum()
+
+
+def test_object_in_body_pruning_matches_the_full_distance_matrix():
+    """Scattered points around and far from a ball: the box pruning of object_in_body must
+    give the brute-force value and gradients (the points that count straddle the ball)."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    verts = torch.tensor(ball.vertices + [0.4, -0.2, 1.0], dtype=torch.float64, requires_grad=True)
+    normals = torch.tensor(ball.vertex_normals, dtype=torch.float64)
+    g = torch.Generator().manual_seed(7)
+    pts = (torch.rand(3, 400, 3, generator=g, dtype=torch.float64) * 3.0 - 1.5 + torch.tensor([0.4, -0.2, 1.0],
+           dtype=torch.float64)).requires_grad_(True)
+    loss = LJ.object_in_body(pts, verts, normals)
+    loss.backward()
+    pts_ref, verts_ref = pts.detach().clone().requires_grad_(True), verts.detach().clone().requires_grad_(True)
+    ref = _object_in_body_reference(pts_ref.reshape(-1, 3), verts_ref, normals)
+    ref.backward()
+    assert float(ref) > 1e-3  # some points are inside
+    assert float(loss) == pytest.approx(float(ref), rel=1e-9)
+    assert torch.allclose(pts.grad, pts_ref.grad, atol=1e-12) and torch.allclose(verts.grad, verts_ref.grad, atol=1e-12)
+    far = LJ.object_in_body(pts.detach() + 10.0, verts, normals)
+    assert float(far) == 0.0
+    # two vertex clusters 4 m apart: a point midway is inside their box but near neither
+    pair = torch.tensor([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0]], dtype=torch.float64)
+    midway = torch.tensor([[2.0, 0.0, 0.0]], dtype=torch.float64)
+    assert float(LJ.object_in_body(midway, pair, torch.tensor([[1.0, 0, 0], [-1.0, 0, 0]],
+                                                              dtype=torch.float64))) == 0.0
