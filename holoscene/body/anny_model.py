@@ -210,6 +210,7 @@ class AnnyBody(BodyModel):
         self.register_buffer("_shapes_vm", model.blendshapes.to(torch.float32).permute(1, 2, 0)
                              .reshape(-1, model.blendshapes.shape[0]).contiguous())
         self._labels = labels
+        self._phenotype_operator = self._build_phenotype_operator()
         self._shape_memo: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
 
     @property
@@ -240,6 +241,60 @@ class AnnyBody(BodyModel):
         mass = torch.zeros(n_rows).index_add_(0, rows, vals)
         self.register_buffer("_kp_mass", mass.reshape(weights.shape[0], m.bone_count))
 
+    def _build_phenotype_operator(self) -> dict[str, torch.Tensor] | None:
+        """Precompute Anny's phenotype -> blend-shape coefficient map for our six phenotypes.
+
+        Anny's coefficient of phenotype blend shape k is the product of the interpolation
+        weights of the variations it combines (mask row k of the 26 variations), projected
+        onto the compact basis. Race, cup size and firmness are fixed here (Anny's defaults:
+        race 1/3 each, the others 0.5), so their factors are constants folded into one number
+        per blend shape, and blend shapes whose constant is 0 drop out. Anny builds this with
+        a few hundred tensor operations per call (3.3 ms forward and backward for one body);
+        this is about 25. None (use Anny's own function) for a configuration it does not cover.
+        """
+        from anny.models.phenotype import PHENOTYPE_VARIATIONS
+        from anny.utils.interpolation import linear_interpolation_coefficients
+
+        m = self._anny
+        if (m.extrapolate_phenotypes or m.local_change_labels or m.facial_action_labels
+                or tuple(m.phenotype_labels) != PHENOTYPES):
+            return None
+        start, column = {}, 0
+        for feature, keys in PHENOTYPE_VARIATIONS.items():
+            start[feature], column = column, column + len(keys)
+        constant = torch.ones(column, dtype=torch.float64)
+        variable = torch.zeros(column, dtype=torch.bool)
+        for feature, keys in PHENOTYPE_VARIATIONS.items():
+            cols = slice(start[feature], start[feature] + len(keys))
+            if feature in PHENOTYPES:
+                variable[cols] = True
+            elif feature == "race":
+                constant[cols] = 1.0 / len(keys)
+            else:
+                constant[cols] = linear_interpolation_coefficients(
+                    torch.tensor([0.5]), m.anchors[feature].double())[0]
+        mask = m.stacked_phenotype_blend_shapes_mask.bool()  # (K, 26)
+        factor = torch.where(mask & ~variable, constant, torch.ones_like(constant)).prod(dim=1)
+        keep = factor != 0
+        var_cols = torch.nonzero(variable).squeeze(1)  # the variable columns, in order
+        position = torch.full((column,), -1, dtype=torch.long)
+        position[var_cols] = torch.arange(len(var_cols))
+        rows = mask[keep] & variable
+        width = int(rows.sum(dim=1).max())
+        gather = torch.full((int(keep.sum()), width), len(var_cols), dtype=torch.long)  # pad: a 1.0 column
+        for r, row in enumerate(rows):
+            cols = position[torch.nonzero(row).squeeze(1)]
+            gather[r, :len(cols)] = cols
+        proj = m.phenotype_blendshape_projection
+        proj = torch.eye(mask.shape[0]) if proj is None else proj
+        anchors = [m.anchors[f].to(torch.float32) for f in PHENOTYPES]
+        n = torch.tensor([len(a) for a in anchors])
+        padded = torch.stack([torch.cat([a, a[-1] + 1.0 + torch.arange(int(n.max()) - len(a))]) for a in anchors])
+        offsets = torch.tensor([int(position[start[f]]) for f in PHENOTYPES])
+        return {"anchors": padded, "last": n - 1, "offsets": offsets, "gather": gather,
+                "factor": factor[keep].to(torch.float32), "projection": proj[keep].to(torch.float32).contiguous(),
+                "width": torch.tensor(len(var_cols) + 1)}
+
     @property
     def bone_labels(self) -> tuple[str, ...]:
         return tuple(self._labels)
@@ -253,9 +308,26 @@ class AnnyBody(BodyModel):
         return {name: float(v) for name, v in zip(PHENOTYPES, values)}
 
     def _coefficients(self, shape: torch.Tensor) -> torch.Tensor:
-        """(B, 6) shape -> (B, A) Anny blend-shape coefficients."""
-        m = self._anny
+        """(B, 6) shape -> (B, A) Anny blend-shape coefficients (see
+        :meth:`_build_phenotype_operator`; Anny's own function where that does not apply)."""
+        op = self._phenotype_operator
         phen = self.phenotype(shape)
+        if op is not None:
+            b = phen.shape[0]
+            anchors = op["anchors"].to(phen.dtype)  # (6, N) per phenotype, padded above
+            lo, hi = anchors[:, 0], anchors.gather(1, op["last"][:, None])[:, 0]
+            v = torch.where(phen < lo, lo, phen)  # Anny's clamp: the gradient follows the branch
+            v = torch.where(v > hi, hi, v).T.contiguous()  # (6, B)
+            idx = torch.minimum(torch.searchsorted(anchors, v, side="left").clamp(min=1), op["last"][:, None])
+            lower, upper = anchors.gather(1, idx - 1), anchors.gather(1, idx)
+            alpha = ((v - lower) / (upper - lower)).T  # (B, 6)
+            weights = phen.new_zeros(b, int(op["width"]))
+            weights[:, -1] = 1.0
+            col = (op["offsets"][:, None] + idx - 1).T  # (B, 6) the lower anchor's column
+            weights = weights.scatter(1, col, 1.0 - alpha).scatter(1, col + 1, alpha)
+            per_shape = weights[:, op["gather"]].prod(dim=-1) * op["factor"].to(phen.dtype)
+            return per_shape @ op["projection"].to(phen.dtype)
+        m = self._anny
         kwargs = {name: phen[:, i] for i, name in enumerate(PHENOTYPES)}
         _, phenotype_parameters, local_changes, facial = m.get_tensor_inputs(None, kwargs, None, None)
         return m._get_phenotype_blendshape_coefficients(phenotype_parameters, local_changes, facial)

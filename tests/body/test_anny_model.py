@@ -41,6 +41,26 @@ def test_matches_anny_forward_at_a_random_pose(anny_body):
     assert torch.allclose(body(p, vertex_ids=subset).vertices, out.vertices[:, subset], atol=1e-6)
 
 
+def test_phenotype_coefficients_match_annys_own_function(anny_body):
+    """Our precomputed phenotype -> blend-shape map against Anny's: values and gradients at
+    64 random shapes (phenotypes from near 0 to near 1)."""
+    body = anny_body
+    assert body._phenotype_operator is not None  # the fast path is the one in use
+    m = body._anny
+    g = torch.Generator().manual_seed(11)
+    shape = (torch.randn(64, 6, generator=g) * 3.0).requires_grad_(True)
+    phen = body.phenotype(shape)
+    _, pp, lc, fa = m.get_tensor_inputs(None, {k: phen[:, i] for i, k in enumerate(PHENOTYPES)}, None, None)
+    ref = m._get_phenotype_blendshape_coefficients(pp, lc, fa)
+    ours = body._coefficients(shape)
+    assert ours.shape == ref.shape and float(ref.abs().max()) > 0.5
+    assert float((ours - ref).abs().max()) < 1e-6
+    w = torch.randn(ref.shape, generator=g)
+    (g_ours,) = torch.autograd.grad((ours * w).sum(), shape, retain_graph=True)
+    (g_ref,) = torch.autograd.grad((ref * w).sum(), shape)
+    assert float(g_ref.abs().max()) > 0.1 and float((g_ours - g_ref).abs().max()) < 1e-5
+
+
 def test_fixed_shape_reuse_never_goes_stale_and_keeps_gradients(anny_body):
     """The shape-only terms are reused for a repeated fixed shape; a new shape, an in-place
     edit or a shape that needs gradients must still get its own body."""
