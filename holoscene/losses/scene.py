@@ -81,15 +81,32 @@ def object_penetration(cells_unit: torch.Tensor, cell_weight: torch.Tensor, grid
         return centre.sum() * 0.0
     if cell_weight.shape != (o, cells_unit.shape[0]):
         raise ValueError(f"cell_weight must be ({o}, {cells_unit.shape[0]}), got {tuple(cell_weight.shape)}")
-    cells_world = centre[:, None, :] + torch.einsum("oij,ocj->oci", yaw_matrix(yaw),
-                                                    cells_unit[None] * size[:, None, :])
-    flat = cells_world.reshape(-1, 3)  # (O*C, 3): every object's cells, against every object
-    dist, _ = sdf_and_normal_to_boxes(flat, grids, half_extent, centre, size, yaw)
-    dist = dist.view(o, o, -1)  # [j, i, c]: distance of object i's cell c to object j
-    own = torch.eye(o, dtype=torch.bool)[:, :, None]
-    dist = dist.masked_fill(own, float("inf")).min(dim=0).values  # (O, C): to the union of others
-    pen = torch.relu(-dist) ** 2 * cell_weight
-    return pen.sum(dim=1).mean()
+    # Only pairs whose world bounding boxes overlap can share a cell (a template lies inside its
+    # box), and only cells inside the object's own mesh count: the other (i, j, cell) triples
+    # add exactly 0, so they are skipped (most scenes have no overlapping pair at all).
+    overlap = _overlapping_pairs(centre.detach(), size.detach(), yaw.detach())
+    total = centre.sum() * 0.0 + size.sum() * 0.0
+    rot = yaw_matrix(yaw)
+    for i in torch.nonzero(overlap.any(dim=1)).squeeze(1).tolist():
+        keep = torch.nonzero(cell_weight[i] > 0).squeeze(1)
+        if keep.numel() == 0:
+            continue
+        cells_world = centre[i] + (cells_unit[keep] * size[i]) @ rot[i].T  # (C', 3)
+        others = torch.nonzero(overlap[i]).squeeze(1)
+        dist, _ = sdf_and_normal_to_boxes(cells_world, grids[others], half_extent, centre[others], size[others],
+                                          yaw[others])
+        nearest = dist.min(dim=0).values  # (C',): to the union of the overlapping others
+        total = total + (torch.relu(-nearest) ** 2 * cell_weight[i, keep]).sum()
+    return total / o
+
+
+def _overlapping_pairs(centre: torch.Tensor, size: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """(O, O) bool, True where the world axis-aligned bounds of two yawed boxes overlap (i != j)."""
+    c, s = torch.cos(yaw).abs(), torch.sin(yaw).abs()
+    half = torch.stack([c * size[:, 0] + s * size[:, 2], size[:, 1], s * size[:, 0] + c * size[:, 2]], dim=1) / 2
+    lo, hi = centre - half, centre + half
+    pairs = ((lo[:, None] < hi[None]) & (lo[None] < hi[:, None])).all(dim=-1)
+    return pairs & ~torch.eye(centre.shape[0], dtype=torch.bool)
 
 
 def object_ground(centre: torch.Tensor, size: torch.Tensor, floor_y: torch.Tensor) -> torch.Tensor:

@@ -206,3 +206,36 @@ def test_object_in_body_pruning_matches_the_full_distance_matrix():
     midway = torch.tensor([[2.0, 0.0, 0.0]], dtype=torch.float64)
     assert float(LJ.object_in_body(midway, pair, torch.tensor([[1.0, 0, 0], [-1.0, 0, 0]],
                                                               dtype=torch.float64))) == 0.0
+
+
+def _object_penetration_dense(cells_unit, cell_weight, grids, h, centre, size, yaw):
+    """Every object's every cell against every other object (no pruning): the reference."""
+    from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
+
+    o = centre.shape[0]
+    cells_world = centre[:, None, :] + torch.einsum("oij,ocj->oci", yaw_matrix(yaw), cells_unit[None] * size[:, None, :])
+    dist, _ = sdf_and_normal_to_boxes(cells_world.reshape(-1, 3), grids, h, centre, size, yaw)
+    dist = dist.view(o, o, -1).masked_fill(torch.eye(o, dtype=torch.bool)[:, :, None], float("inf")).min(dim=0).values
+    return (torch.relu(-dist) ** 2 * cell_weight).sum(dim=1).mean()
+
+
+def test_object_penetration_pruning_matches_the_dense_sum():
+    """Four yawed, sized boxes (two overlapping pairs, one of them only through a corner after
+    yaw, one box alone) and random own-mesh masks: value and gradients equal the dense sum."""
+    cells = LS.cell_lattice(8)
+    grids, h = _box_grids(4)
+    g = torch.Generator().manual_seed(2)
+    weight = (torch.rand(4, cells.shape[0], generator=g) > 0.3).to(torch.float32)
+    centre = torch.tensor([[0.0, 0.0, 0.0], [0.9, 0.1, 0.3], [3.0, 0.0, 0.0], [3.95, 0.0, 0.9]], requires_grad=True)
+    size = torch.tensor([[1.2, 0.8, 1.0], [0.8, 1.0, 0.6], [1.0, 1.0, 1.0], [1.0, 0.5, 1.0]], requires_grad=True)
+    yaw = torch.tensor([0.3, -0.5, 0.0, 0.785], requires_grad=True)
+    ours = LS.object_penetration(cells, weight, grids, h, centre, size, yaw)
+    grads = torch.autograd.grad(ours, (centre, size, yaw))
+    ref = _object_penetration_dense(cells, weight, grids, h, centre, size, yaw)
+    grads_ref = torch.autograd.grad(ref, (centre, size, yaw))
+    assert float(ref) > 1e-3
+    assert float(ours) == pytest.approx(float(ref), rel=1e-5)
+    for a, b in zip(grads, grads_ref):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-7)
+    far = centre.detach() * 10.0  # pulled apart: nothing overlaps
+    assert float(LS.object_penetration(cells, weight, grids, h, far, size, yaw)) == 0.0
