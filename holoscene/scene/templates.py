@@ -67,7 +67,10 @@ class Template:
 
 
 #: surface points per template for the object-in-body side of the body-scene penetration.
-SURFACE_SAMPLES = 600
+#: 600 (one per ~30 cm^2 of a chair) missed a seat's front edge through the calves: 7 of 30
+#: benchmark scenes kept 4-5 cm of chair inside the body; 2400 leaves 3 (pen < 2 cm in 90 %
+#: of scenes, against 73-77 %), for 0.5-1.4 points of 3D IoU (the chairs move out of the way).
+SURFACE_SAMPLES = 2400
 
 
 def stack_surface_samples(templates: list[Template]) -> np.ndarray:
