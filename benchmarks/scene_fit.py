@@ -129,20 +129,25 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int) -
     model = get_anny_body()
     base = variants["full"]
     scene = make_scene(seed, model)
+    cpu = time.process_time()
     body_fit = fit_people(scene.detections, model, base.body)
+    body_cpu = time.process_time() - cpu
     rows: dict[str, dict] = {}
     times: dict[str, float] = {}
     for name, cfg in variants.items():
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         rec = reconstruct(scene.detections, model, cfg, body_result=body_fit)
         total = time.perf_counter() - t + body_fit.seconds
+        total_cpu = time.process_time() - cpu + body_cpu
         body = rec.bodies[0] if rec.bodies else None
         rows[name] = scene_metrics(scene, rec.scene, body, rec.templates, rec.body_faces)
         if name == "full":
             body1 = rec.bodies_stage1[0] if rec.bodies_stage1 else None
             rows["initialisation"] = scene_metrics(scene, rec.scene_init, body1, rec.templates, rec.body_faces)
             rows["Stage I only"] = scene_metrics(scene, rec.scene_stage1, body1, rec.templates, rec.body_faces)
-            times = {**rec.timings, "total": total}
+            # CPU seconds beside wall seconds: on a shared host the wall clock also counts the
+            # neighbours (one thread: CPU time is the work itself)
+            times = {**rec.timings, "total": total, "total_cpu": total_cpu}
     f, s1 = rows["full"], rows["Stage I only"]
     line = (f"seed {seed:3d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
             f"height {s1['height_cm']:5.1f} -> {f['height_cm']:5.1f} cm  PJE {s1.get('pje_mm', np.nan):6.1f} -> "

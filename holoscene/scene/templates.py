@@ -67,9 +67,11 @@ class Template:
 
 
 #: surface points per template for the object-in-body side of the body-scene penetration.
-#: 600 (one per ~30 cm^2 of a chair) missed a seat's front edge through the calves: 7 of 30
-#: benchmark scenes kept 4-5 cm of chair inside the body; 2400 leaves 3 (pen < 2 cm in 90 %
-#: of scenes, against 73-77 %), for 0.5-1.4 points of 3D IoU (the chairs move out of the way).
+#: 600 (one per ~30 cm^2 of a chair) missed a seat's front edge through the calves. On the 30
+#: benchmark scenes (``benchmarks/scene_fit.py --scenes 30 --jobs 1``) 2400 ends 76.7 % of them
+#: under 2 cm of penetration against 70.0 % (PJE 200 -> 200 mm, 3D IoU 34.2 -> 34.0 %); on a
+#: second set of Stage I bodies (an older body fit) 90 % against 73-77 %. The count is cheap:
+#: object_in_body prunes the points far from the body before its distance matrix.
 SURFACE_SAMPLES = 2400
 
 
