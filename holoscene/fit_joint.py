@@ -239,12 +239,8 @@ def _joint_terms(state: SceneState, verts_world: torch.Tensor, body: _Body,
     scaled by the subsampling stride so that they estimate the paper's sums over all vertices."""
     size = state.size()
     out = {"body_ground": LJ.body_ground(verts_world, state.floor_y)}
-    if not state.num_objects:
-        zero = verts_world.sum() * 0.0
-        out.update({k: zero for k, w in (("contact", config.contact), ("body_penetration", config.body_penetration)) if w})
-        return out
-    if not (config.contact or config.body_penetration):
-        return out
+    if not state.num_objects or not (config.contact or config.body_penetration):
+        return out  # contact and penetration are 0 without objects
     # one sampling of the objects' distance fields serves both terms (the contact vertices are
     # most of the active subset)
     dist, normal = sdf_and_normal_to_boxes(verts_world, state.grids, state.half_extent, state.centre, size,
