@@ -182,3 +182,29 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     assert np.abs(uv(on.bodies[0].keypoints) - uv(on.bodies_stage1[0].keypoints)).mean() < 1.5
     depth_ratio = on.bodies[0].keypoints[:, 2].mean() / on.bodies_stage1[0].keypoints[:, 2].mean()
     assert abs(depth_ratio - 1) > 0.01  # it moved (the Stage I soles were over 1 cm off the floor)
+
+
+def test_penetration_moves_the_scene_out_of_a_fixed_body(model):
+    """The bundled seated body sits a few cm inside its chair after Stage I. With the body held
+    still, Stage II's body-scene penetration term must move the objects out of it when
+    ``penetration_moves_scene`` is on (exact two-way depth, trimesh) and leave them where the
+    other terms put them when it is off."""
+    from holoscene.camera import world_from_cam
+    from holoscene.metrics import body_object_penetration
+    from holoscene.synth.scene import placed_mesh
+
+    detections = load_detections(EXAMPLE)
+    depth, moved = {}, {}
+    for moves in (True, False):
+        joint = replace(FAST.joint, outer_iterations=4, scene_iterations=10, optimise_body=False, contact=0.0,
+                        body_on_floor=False, penetration_moves_scene=moves)
+        rec = reconstruct(detections, model, replace(FAST, joint=joint))
+        snap, body = rec.scene, rec.bodies[0]
+        rot = world_from_cam(snap.pitch, snap.roll).numpy()
+        meshes = [placed_mesh(t.name, snap.centre[k], snap.size[k], snap.yaw[k]) for k, t in enumerate(rec.templates)]
+        depth[moves], _ = body_object_penetration(body.vertices @ rot.T, meshes, rec.body_faces)
+        chair = rec.categories.index("chair")
+        moved[moves] = float(np.linalg.norm(snap.centre[chair] - rec.scene_stage1.centre[chair]))
+    assert depth[False] > 0.03  # the fixed body stays deep in the chair without the term's push
+    assert depth[True] < depth[False] - 0.015
+    assert moved[True] > moved[False]  # the chair itself gave way
