@@ -16,8 +16,8 @@ chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the REA
 
 - the schedule is the paper's, 20 rounds of 3 L-BFGS body iterations and 10 Adam scene steps.
   (Before ``body_on_floor`` we ran 5 rounds of 12 and 40, which let the body's depth move
-  further per round; with the rescale the paper's short alternations are better on every
-  count: mean PJE 231 -> 197 mm, 3D IoU 32.3 -> 33.8 %, penetration under 2 cm in 83 -> 87 %);
+  further per round; with the rescale the paper's short alternations are better: in the
+  2026-12-16 ablation mean PJE 221 -> 200 mm, 3D IoU 33.1 -> 34.0 %);
 - lambda6 (body-scene penetration) is 1e3, not the paper's 1e2: with 1e2 a seated body stayed
   2-3 cm inside its chair (body vertices in objects under 2 cm in 73 % of scenes at 1e2, 90 %
   at 1e3; 1e4 pushed the chairs off their 2D boxes, 2D IoU 91 -> 81 % on the seated scenes);
@@ -33,8 +33,9 @@ chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the REA
   r = 0.93), and lambda4 alone moved the floor to the body rather than the body to the floor;
 - every box is kept standing on the floor after each scene step (``objects_on_floor``, as in
   Stage I): lambda3 alone let the penetration term push a chair 7 cm into the floor rather than
-  lift its sitter; on the 30 scenes 3D IoU 33.8 -> 35.7 % (Stage I: 34.5), mean PJE 197 -> 201 mm,
-  penetration under 2 cm in 87 -> 80 % of scenes;
+  lift its sitter (the physics check flagged it). On the 30 scenes the constraint is within the
+  run-to-run spread (2026-12-16: 3D IoU 33.7 -> 34.0 %, PJE 198 -> 200 mm, penetration under
+  2 cm 80 -> 77 %); with it, lambda3 has no gradient left (every bottom is on the floor);
 - the joint sums over body vertices run on a subsample scaled by its stride, restricted each
   round to vertices near an object or among the lowest.
 
