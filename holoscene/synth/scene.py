@@ -207,7 +207,14 @@ def _pose_with(model: BodyModel, base: str, changes: dict[str, tuple[int, float]
 
 
 def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[torch.Tensor, float, np.ndarray] | None:
-    """Seat the body on the object's seat, facing its front, feet on the floor when they reach."""
+    """Seat the body on the object's seat, facing its front, feet on the floor.
+
+    The knees bend so that the shins stand upright (or, when the soles would go through the
+    floor, open up to ``max_knee``); when the seat is too high for the legs the feet point down
+    (up to ``max_foot``), as a short person on a high chair reaches the floor with the toes.
+    Only a seat higher than that leaves the feet in the air (benchmark seeds 0-29: two of the
+    ten sitters, by 3.1 and 3.5 cm; with flat feet all ten hung 6.6-15 cm above the floor).
+    """
     mesh = placed_mesh(obj.template, obj.centre, obj.size, obj.yaw)
     rot = yaw_matrix(torch.tensor(obj.yaw, dtype=torch.float64)).numpy()
     seat_local = np.array([0.0, 0.0, 0.15 * obj.size[2]])
@@ -216,23 +223,27 @@ def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[tor
     if seat_y is None:
         return None
     model = poser.model
+    max_knee, max_foot = math.radians(145), math.radians(50)
 
-    def placed(knee: float) -> tuple[torch.Tensor, np.ndarray]:
-        pose = _pose_with(model, "sitting", {"lowerleg01.L": (0, knee), "lowerleg01.R": (0, knee)})
+    def placed(knee: float, foot: float = 0.0) -> tuple[torch.Tensor, np.ndarray]:
+        pose = _pose_with(model, "sitting", {"lowerleg01.L": (0, knee), "lowerleg01.R": (0, knee),
+                                             "foot.L": (0, foot), "foot.R": (0, foot)})
         verts = poser.world(pose, obj.yaw)
         seat = verts[poser.regions["seat"]]
         shift = np.array([seat_xz[0] - seat[:, 0].mean(), seat_y + 0.005 - seat[:, 1].min(),
                           seat_xz[2] - seat[:, 2].mean()])
-        return pose, shift + 0.0 * verts[0]
+        return pose, shift
 
-    def sole_gap(knee: float) -> float:
-        pose, shift = placed(knee)
+    def sole_gap(knee: float, foot: float = 0.0) -> float:
+        pose, shift = placed(knee, foot)
         return float(poser.world(pose, obj.yaw, shift)[poser.regions["soles"], 1].min() - floor_y)
 
-    knee = math.radians(90)
+    knee, foot = math.radians(90), 0.0
     if sole_gap(knee) < 0:
-        knee = _bisect(sole_gap, knee, math.radians(145))
-    pose, shift = placed(knee)
+        knee = _bisect(sole_gap, knee, max_knee)
+    elif sole_gap(knee) > 0:  # toes down (plantar flexion lowers the soles)
+        foot = _bisect(lambda a: -sole_gap(knee, a), 0.0, max_foot)
+    pose, shift = placed(knee, foot)
     low = poser.world(pose, obj.yaw, shift)[:, 1].min()
     if low < floor_y:
         shift[1] += floor_y - low
