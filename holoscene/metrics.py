@@ -261,8 +261,9 @@ def body_object_penetration(vertices: np.ndarray, meshes: list[trimesh.Trimesh],
     a 4 cm chair back through a torso leaves no body vertex deeper than 2 cm. With
     ``body_faces`` the depth also counts the other way round: points sampled on each object's
     surface (``samples_per_m2``, about one per cm^2, seeded) that lie inside the body, at their
-    distance to the body surface. Inside the body is decided by the closest body face's normal
-    (the body is a closed, outward-facing mesh); ray tests would take seconds per scene.
+    distance to the body surface. Inside the body is decided by its winding number (a vertical
+    ray's signed crossings, :func:`winding_number`): the body is a closed, outward-facing mesh
+    that folds over itself where skinning bends it (seated hips).
 
     Args:
         vertices: (V, 3) body vertices (metres, any frame shared with the meshes).
@@ -292,15 +293,79 @@ def body_object_penetration(vertices: np.ndarray, meshes: list[trimesh.Trimesh],
     return max_depth, float(1.0 - inside_any.mean()) if len(vertices) else 1.0
 
 
+def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, cell_m: float = 0.02) -> np.ndarray:
+    """Winding number of points with respect to a closed triangle mesh, by a ray cast along +y.
+
+    Counts the mesh's crossings of each point's vertical ray, +1 where the surface faces up
+    (the ray leaves the volume) and -1 where it faces down: 1 inside a closed outward-facing
+    mesh, 0 outside, and still right where the surface folds over itself (a skinned body's
+    seated hips), unlike the sign of the closest face's normal. Triangles are bucketed on an xz
+    grid of ``cell_m``, so each point meets only the few triangles above and below it.
+
+    Args:
+        points: (P, 3); vertices: (V, 3); faces: (F, 3) int. Any shared frame and unit (with
+            ``cell_m`` in that unit); y is the ray's axis.
+
+    Returns:
+        (P,) int winding numbers (a ray through an edge or vertex exactly may miscount).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]  # (F, 3, 3)
+    out = np.zeros(len(pts), dtype=np.int64)
+    if len(pts) == 0 or len(tri) == 0:
+        return out
+    xz = tri[:, :, [0, 2]]
+    origin = np.minimum(xz.min(axis=(0, 1)), pts[:, [0, 2]].min(axis=0))
+    lo = np.floor((xz.min(axis=1) - origin) / cell_m).astype(np.int64)
+    hi = np.floor((xz.max(axis=1) - origin) / cell_m).astype(np.int64)
+    width = int(max(hi[:, 1].max(), np.floor((pts[:, 2].max() - origin[1]) / cell_m))) + 1
+    # (triangle, cell) pairs: each triangle in every cell its xz box covers
+    span = hi - lo + 1
+    count = span[:, 0] * span[:, 1]
+    tri_of = np.repeat(np.arange(len(tri)), count)
+    k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    cell_of = (lo[tri_of, 0] + k // span[tri_of, 1]) * width + lo[tri_of, 1] + k % span[tri_of, 1]
+    order = np.argsort(cell_of, kind="stable")
+    cell_sorted, tri_sorted = cell_of[order], tri_of[order]
+    pc = np.floor((pts[:, [0, 2]] - origin) / cell_m).astype(np.int64)
+    pcell = pc[:, 0] * width + pc[:, 1]
+    start = np.searchsorted(cell_sorted, pcell, side="left")
+    stop = np.searchsorted(cell_sorted, pcell, side="right")
+    n = stop - start
+    if n.sum() == 0:
+        return out
+    point_of = np.repeat(np.arange(len(pts)), n)
+    j = tri_sorted[np.repeat(start, n) + np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)]
+    a, b, c = tri[j, 0], tri[j, 1], tri[j, 2]
+    p = pts[point_of]
+    # barycentric coordinates of the point in the triangle's xz projection
+    e1, e2, q = (b - a)[:, [0, 2]], (c - a)[:, [0, 2]], (p - a)[:, [0, 2]]
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    ok = np.abs(det) > 1e-18
+    safe = np.where(ok, det, 1.0)
+    u = (q[:, 0] * e2[:, 1] - q[:, 1] * e2[:, 0]) / safe
+    v = (e1[:, 0] * q[:, 1] - e1[:, 1] * q[:, 0]) / safe
+    hit = ok & (u >= 0) & (v >= 0) & (u + v < 1)
+    y = a[:, 1] + u * (b - a)[:, 1] + v * (c - a)[:, 1]
+    hit &= y > p[:, 1]
+    # the y component of the face normal (b - a) x (c - a) is -det: up-facing when det < 0
+    np.add.at(out, point_of[hit], np.where(det[hit] < 0, 1, -1))
+    return out
+
+
 def object_in_body_depth(vertices: np.ndarray, faces: np.ndarray, meshes: list[trimesh.Trimesh],
                          samples_per_m2: float = 10_000.0, seed: int = 0) -> float:
     """Max depth (metres) of object surface inside a closed body mesh ((V, 3) / (F, 3)).
 
     Samples each object's surface (``samples_per_m2``, seeded), keeps the samples in the body's
-    bounding box, and calls a sample inside when it lies behind the closest body face (negative
-    side of that face's outward normal); its depth is its distance to that face.
+    bounding box, decides which lie inside the body by its winding number
+    (:func:`winding_number`), and returns the largest distance from an inside sample to the body
+    surface. (Until 2026-12-16 inside was the negative side of the closest body face's normal,
+    which is wrong both ways under a fold of the skinned mesh: a seated fit's chair-seat points
+    8 cm below its hips read as 8 cm inside.)
     """
-    body = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+    verts = np.asarray(vertices, dtype=np.float64)
+    body = trimesh.Trimesh(verts, np.asarray(faces), process=False)
     lo, hi = body.bounds
     depth = 0.0
     for k, mesh in enumerate(meshes):
@@ -310,12 +375,11 @@ def object_in_body_depth(vertices: np.ndarray, faces: np.ndarray, meshes: list[t
         count = max(1000, int(mesh.area * samples_per_m2))
         pts, _ = trimesh.sample.sample_surface(mesh, count, seed=seed + k)
         pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+        pts = pts[winding_number(pts, verts, body.faces) > 0]
         if len(pts) == 0:
             continue
-        closest, dist, tri = trimesh.proximity.closest_point(body, pts)
-        behind = np.einsum("ij,ij->i", pts - closest, body.face_normals[tri]) < 0.0
-        if behind.any():
-            depth = max(depth, float(dist[behind].max()))
+        _, dist, _ = trimesh.proximity.closest_point(body, pts)
+        depth = max(depth, float(dist.max()))
     return depth
 
 
