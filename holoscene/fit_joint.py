@@ -12,15 +12,18 @@ Body and scene alternate for ``outer_iterations`` rounds:
 
 Orientations (object yaws) and the camera (pitch, roll) stay fixed, as in the paper. Every
 term is switched off by a weight of 0 (:func:`without`). Deviations, each a config field,
-chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the README):
+chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the README; dated
+numbers below predate the benchmark's 2026-12-16 session-6 changes, seated feet on the floor
+and the winding-number penetration metric, unless they say "current"):
 
 - the schedule is the paper's, 20 rounds of 3 L-BFGS body iterations and 10 Adam scene steps.
   (Before ``body_on_floor`` we ran 5 rounds of 12 and 40, which let the body's depth move
   further per round; with the rescale the paper's short alternations are better: in the
   2026-12-16 ablation mean PJE 221 -> 200 mm, 3D IoU 33.1 -> 34.0 %);
 - lambda6 (body-scene penetration) is 1e3, not the paper's 1e2: with 1e2 a seated body stayed
-  2-3 cm inside its chair (body vertices in objects under 2 cm in 73 % of scenes at 1e2, 90 %
-  at 1e3; 1e4 pushed the chairs off their 2D boxes, 2D IoU 91 -> 81 % on the seated scenes);
+  2-3 cm inside its chair (the README's current ablation: penetration under 2 cm, both ways, in
+  70 % of scenes at 1e2, 90 % at 1e3; 1e4 pushed the chairs off their 2D boxes, 2D IoU 91 -> 81 %
+  on the seated scenes in session 3);
 - contact attracts only from outside an object (inside is the penetration term's job) and by
   default moves only the body (``contact_moves_scene``);
 - body-ground moves the floor as well as the body (``body_ground_moves_floor``): the Stage I
