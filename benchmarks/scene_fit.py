@@ -1,6 +1,6 @@
 """Scene benchmark: the paper's tables on synthetic scenes with ground truth.
 
-    python benchmarks/scene_fit.py [--scenes 30] [--ablations] [--threads 1] [--jobs 1]
+    python benchmarks/scene_fit.py [--scenes 30] [--ablations] [--threads 1] [--jobs 1] [--draws 1]
 
 Rows: "initialisation" (our geometric scene initialiser, with the Stage I body), "Stage I
 only", "full" (Stage I + II); with --ablations one row per loss switched off (Stage I and II
@@ -15,6 +15,11 @@ in objects and object surface in the body), share of scenes under 2 cm, non-coll
 contact score; then the same for the scenes whose Stage I body is sane (PJE < 300 mm), and the
 time per stage (median seconds). The Stage I body fit is computed once
 per scene and shared by every row.
+
+Stage II is sensitive to float-level changes (a non-convex alternation whose active sets switch
+at thresholds), so one table is one draw. ``--draws N`` runs every row N times, draw k with
+Stage II's ``lr_centre`` scaled by (1 + 1e-5 k) (a change far below any setting's meaning), and
+prints, after the first draw's tables, each row's lowest and highest 30-scene mean over the draws.
 """
 
 from __future__ import annotations
@@ -122,9 +127,18 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
     return variants
 
 
-def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int) -> tuple[dict, dict, str]:
-    """One scene through every variant (the Stage I body fit shared): its metric rows, the
-    "full" variant's timings and a progress line."""
+def perturbed(config: ReconstructConfig, draw: int) -> ReconstructConfig:
+    """Draw ``draw`` of a config: Stage II's ``lr_centre`` scaled by (1 + 1e-5 draw); draw 0 is
+    the config itself."""
+    if draw == 0:
+        return config
+    return replace(config, joint=replace(config.joint, lr_centre=config.joint.lr_centre * (1.0 + 1e-5 * draw)))
+
+
+def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
+              draws: int = 1) -> tuple[list[dict], dict, str]:
+    """One scene through every variant, ``draws`` times (:func:`perturbed`; the Stage I body fit
+    shared): per draw its metric rows, the first draw's "full" timings and a progress line."""
     torch.set_num_threads(threads)
     model = get_anny_body()
     base = variants["full"]
@@ -132,27 +146,32 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int) -
     cpu = time.process_time()
     body_fit = fit_people(scene.detections, model, base.body)
     body_cpu = time.process_time() - cpu
-    rows: dict[str, dict] = {}
+    per_draw: list[dict[str, dict]] = []
     times: dict[str, float] = {}
-    for name, cfg in variants.items():
-        t, cpu = time.perf_counter(), time.process_time()
-        rec = reconstruct(scene.detections, model, cfg, body_result=body_fit)
-        total = time.perf_counter() - t + body_fit.seconds
-        total_cpu = time.process_time() - cpu + body_cpu
-        body = rec.bodies[0] if rec.bodies else None
-        rows[name] = scene_metrics(scene, rec.scene, body, rec.templates, rec.body_faces)
-        if name == "full":
-            body1 = rec.bodies_stage1[0] if rec.bodies_stage1 else None
-            rows["initialisation"] = scene_metrics(scene, rec.scene_init, body1, rec.templates, rec.body_faces)
-            rows["Stage I only"] = scene_metrics(scene, rec.scene_stage1, body1, rec.templates, rec.body_faces)
-            # CPU seconds beside wall seconds: on a shared host the wall clock also counts the
-            # neighbours (one thread: CPU time is the work itself)
-            times = {**rec.timings, "total": total, "total_cpu": total_cpu}
+    for draw in range(draws):
+        rows: dict[str, dict] = {}
+        for name, cfg in variants.items():
+            t, cpu = time.perf_counter(), time.process_time()
+            rec = reconstruct(scene.detections, model, perturbed(cfg, draw), body_result=body_fit)
+            total = time.perf_counter() - t + body_fit.seconds
+            total_cpu = time.process_time() - cpu + body_cpu
+            body = rec.bodies[0] if rec.bodies else None
+            rows[name] = scene_metrics(scene, rec.scene, body, rec.templates, rec.body_faces)
+            if name == "full":
+                body1 = rec.bodies_stage1[0] if rec.bodies_stage1 else None
+                rows["initialisation"] = scene_metrics(scene, rec.scene_init, body1, rec.templates, rec.body_faces)
+                rows["Stage I only"] = scene_metrics(scene, rec.scene_stage1, body1, rec.templates, rec.body_faces)
+                if draw == 0:
+                    # CPU seconds beside wall seconds: on a shared host the wall clock also counts
+                    # the neighbours (one thread: CPU time is the work itself)
+                    times = {**rec.timings, "total": total, "total_cpu": total_cpu}
+        per_draw.append(rows)
+    rows = per_draw[0]
     f, s1 = rows["full"], rows["Stage I only"]
     line = (f"seed {seed:3d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
             f"height {s1['height_cm']:5.1f} -> {f['height_cm']:5.1f} cm  PJE {s1.get('pje_mm', np.nan):6.1f} -> "
             f"{f.get('pje_mm', np.nan):6.1f} mm  pen {s1.get('pen_cm', np.nan):5.1f} -> {f.get('pen_cm', np.nan):5.1f} cm")
-    return rows, times, line
+    return per_draw, times, line
 
 
 def main() -> int:
@@ -163,7 +182,11 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch threads per scene (1 is fastest on a shared 2-core box)")
     ap.add_argument("--jobs", type=int, default=1, help="scenes run side by side in worker processes (times are per scene)")
     ap.add_argument("--body-ground", type=float, default=None, help="override lambda4 (default: the paper's 20)")
+    ap.add_argument("--draws", type=int, default=1,
+                    help="run every row this many times with a 1e-5 change of Stage II's lr_centre and print the spread")
     args = ap.parse_args()
+    if args.draws < 1 or args.scenes < 1:
+        ap.error("--draws and --scenes must be at least 1")
     torch.set_num_threads(args.threads)
     logging.basicConfig(level=logging.WARNING)
     get_anny_body()  # build (or load) the model once before any worker needs it
@@ -173,16 +196,18 @@ def main() -> int:
     variants = variants_for(base, args.ablations)
     seeds = list(range(args.first_seed, args.first_seed + args.scenes))
     names = ["initialisation", "Stage I only", *variants]
-    rows: dict[str, list[dict]] = {k: [] for k in names}
+    draws: list[dict[str, list[dict]]] = [{k: [] for k in names} for _ in range(args.draws)]
     times: dict[str, list[float]] = {}
     if args.jobs > 1:
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(args.jobs) as pool:
-            for result in pool.imap(partial(run_scene, variants=variants, threads=args.threads), seeds):
-                _collect(result, rows, times)
+            for result in pool.imap(partial(run_scene, variants=variants, threads=args.threads,
+                                            draws=args.draws), seeds):
+                _collect(result, draws, times)
     else:
         for seed in seeds:
-            _collect(run_scene(seed, variants, args.threads), rows, times)
+            _collect(run_scene(seed, variants, args.threads, args.draws), draws, times)
+    rows = draws[0]
     print(f"\n{args.scenes} scenes (seeds {seeds[0]}..{seeds[-1]}), torch threads {args.threads}, "
           f"jobs {args.jobs}\n")
     print_table({k: summarise(v) for k, v in rows.items()})
@@ -191,13 +216,24 @@ def main() -> int:
         print(f"\nscenes whose Stage I body has PJE < 300 mm ({len(sane)} of {args.scenes}):")
         print_table({k: summarise([v[i] for i in sane]) for k, v in rows.items() if k in ("Stage I only", "full")})
     print("\ntime per stage (median s): " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in times.items()))
+    if args.draws > 1:
+        print(f"\nspread over {args.draws} draws (lowest .. highest mean; Stage II lr_centre x (1 + 1e-5 k)):")
+        cols = ("iou3d", "iou2d", "height_cm", "pje_mm", "pje_med", "pen<2cm")
+        print(f"{'row':34s}" + "".join(f"{c:>16s}" for c in cols))
+        for name in names:
+            stats = [summarise(d[name]) for d in draws]
+            cells = "".join(f"{min(x[c] for x in stats):7.2f}..{max(x[c] for x in stats):7.2f}"
+                            if c in stats[0] else f"{'':>16s}" for c in cols)
+            print(f"{name:34s}{cells}")
     return 0
 
 
-def _collect(result: tuple[dict, dict, str], rows: dict[str, list[dict]], times: dict[str, list[float]]) -> None:
-    scene_rows, scene_times, line = result
-    for k, r in scene_rows.items():
-        rows[k].append(r)
+def _collect(result: tuple[list[dict], dict, str], draws: list[dict[str, list[dict]]],
+             times: dict[str, list[float]]) -> None:
+    per_draw, scene_times, line = result
+    for rows, scene_rows in zip(draws, per_draw):
+        for k, r in scene_rows.items():
+            rows[k].append(r)
     for k, v in scene_times.items():
         times.setdefault(k, []).append(v)
     print(line, flush=True)
