@@ -239,9 +239,10 @@ def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[tor
         return float(poser.world(pose, obj.yaw, shift)[poser.regions["soles"], 1].min() - floor_y)
 
     knee, foot = math.radians(90), 0.0
-    if sole_gap(knee) < 0:
+    gap = sole_gap(knee)
+    if gap < 0:
         knee = _bisect(sole_gap, knee, max_knee)
-    elif sole_gap(knee) > 0:  # toes down (plantar flexion lowers the soles)
+    elif gap > 0:  # toes down (plantar flexion lowers the soles)
         foot = _bisect(lambda a: -sole_gap(knee, a), 0.0, max_foot)
     pose, shift = placed(knee, foot)
     low = poser.world(pose, obj.yaw, shift)[:, 1].min()
