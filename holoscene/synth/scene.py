@@ -225,18 +225,19 @@ def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[tor
     model = poser.model
     max_knee, max_foot = math.radians(145), math.radians(50)
 
-    def placed(knee: float, foot: float = 0.0) -> tuple[torch.Tensor, np.ndarray]:
+    def placed(knee: float, foot: float = 0.0) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
+        """The pose, its shift onto the seat and the shifted world vertices (one forward pass:
+        a shift of the body is a shift of its vertices)."""
         pose = _pose_with(model, "sitting", {"lowerleg01.L": (0, knee), "lowerleg01.R": (0, knee),
                                              "foot.L": (0, foot), "foot.R": (0, foot)})
         verts = poser.world(pose, obj.yaw)
         seat = verts[poser.regions["seat"]]
         shift = np.array([seat_xz[0] - seat[:, 0].mean(), seat_y + 0.005 - seat[:, 1].min(),
                           seat_xz[2] - seat[:, 2].mean()])
-        return pose, shift
+        return pose, shift, verts + shift
 
     def sole_gap(knee: float, foot: float = 0.0) -> float:
-        pose, shift = placed(knee, foot)
-        return float(poser.world(pose, obj.yaw, shift)[poser.regions["soles"], 1].min() - floor_y)
+        return float(placed(knee, foot)[2][poser.regions["soles"], 1].min() - floor_y)
 
     knee, foot = math.radians(90), 0.0
     gap = sole_gap(knee)
@@ -244,8 +245,8 @@ def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[tor
         knee = _bisect(sole_gap, knee, max_knee)
     elif gap > 0:  # toes down (plantar flexion lowers the soles)
         foot = _bisect(lambda a: -sole_gap(knee, a), 0.0, max_foot)
-    pose, shift = placed(knee, foot)
-    low = poser.world(pose, obj.yaw, shift)[:, 1].min()
+    pose, shift, _ = placed(knee, foot)
+    low = poser.world(pose, obj.yaw, shift)[:, 1].min()  # the model's own shift, as the scene uses
     if low < floor_y:
         shift[1] += floor_y - low
     return pose, obj.yaw, shift
