@@ -115,12 +115,18 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
         if term in ("reprojection", "object_penetration"):
             stage1 = replace(stage1, **{term: 0.0})
         variants[f"w/o {term}"] = replace(base, joint=joint, stage1=stage1)
-    variants["paper lambda6 = 1e2"] = replace(base, joint=replace(base.joint, body_penetration=1e2))
+    every = base.joint.outer_iterations
+    variants["paper lambda6 = 1e2, every round"] = replace(base, joint=replace(
+        base.joint, body_penetration=1e2, scene_penetration=1e2, scene_penetration_rounds=every))
+    variants["lambda6 = 1e3 both, every round"] = replace(base, joint=replace(
+        base.joint, body_penetration=1e3, scene_penetration=1e3, scene_penetration_rounds=every))
+    variants["penetration never moves objects"] = replace(base, joint=replace(base.joint, scene_penetration_rounds=0))
     variants["w/o object-in-body"] = replace(base, joint=replace(base.joint, object_in_body=False))
     variants["w/o body on floor"] = replace(base, joint=replace(base.joint, body_on_floor=False))
     variants["scene fixed in Stage II"] = replace(base, joint=replace(base.joint, optimise_scene=False))
     variants["objects off the floor in Stage II"] = replace(base, joint=replace(base.joint, objects_on_floor=False))
-    variants["floor fixed in Stage II"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=False))
+    variants["floor fixed in Stage II"] = replace(base, joint=replace(base.joint, lr_floor=0.0))
+    variants["body-ground moves the floor"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=True))
     variants["5 long rounds 5x(12,40)"] = replace(base, joint=replace(
         base.joint, outer_iterations=5, body_iterations=12, scene_iterations=40))
     variants["init w/o floor solve"] = replace(base, init=replace(base.init, floor_solve=False))

@@ -7,8 +7,8 @@ Body and scene alternate for ``outer_iterations`` rounds:
   + lambda4 body-ground + lambda5 contact + lambda6 body-scene penetration, scene held fixed;
 - scene step (Adam, ``scene_iterations`` per round) on the box centres and sizes and the floor
   (the layout's bottom): lambda1 box reprojection + lambda2 object-object penetration + our size
-  prior + lambda3 object-ground + lambda4 body-ground + lambda5 contact + lambda6 body-scene
-  penetration, body held fixed.
+  prior + lambda3 object-ground (+ lambda4 body-ground, lambda5 contact, lambda6 body-scene
+  penetration where the config lets them move the scene), body held fixed.
 
 Orientations (object yaws) and the camera (pitch, roll) stay fixed, as in the paper. Every
 term is switched off by a weight of 0 (:func:`without`). Deviations, each a config field,
@@ -20,22 +20,31 @@ and the winding-number penetration metric, unless they say "current"):
   (Before ``body_on_floor`` we ran 5 rounds of 12 and 40, which let the body's depth move
   further per round; with the rescale the paper's short alternations are better: in the
   2026-12-16 ablation mean PJE 221 -> 200 mm, 3D IoU 33.1 -> 34.0 %);
-- lambda6 (body-scene penetration) is 1e3, not the paper's 1e2: with 1e2 a seated body stayed
-  2-3 cm inside its chair (the README's current ablation: penetration under 2 cm, both ways, in
-  70 % of scenes at 1e2, 90 % at 1e3; 1e4 pushed the chairs off their 2D boxes, 2D IoU 91 -> 81 %
-  on the seated scenes in session 3);
+- body-scene penetration acts on the body at lambda6 = 1e5 (the paper: 1e2) and moves the
+  objects only in the last ``scene_penetration_rounds`` = 3 rounds, at 1e3, and never the floor.
+  The paper lets it move both every round; measured (current, 2026-12-16 session 7, seeds 0-29
+  and held-out 100-159): every round at 1e3 both ways a seated body and its chair chase each
+  other (contact pulls the body in, the chair is pushed back, the body follows: held-out seed 109
+  ended with its chair 27 cm too far) and Stage II lowered 3D IoU (36.8 -> 36.1, 31.6 -> 29.6 %);
+  with the objects moved only by their own terms it raised it (38.1, 32.2 %) but left a foot in
+  a table leg or a seat a few cm deep (penetration under 2 cm in 83 %); the last three rounds
+  clear that (93 % on both sets) for part of the gain (37.6, 31.6 %). lambda6 = 1e6 made a body
+  step diverge (such a step is skipped and counted in the log's ``body_steps_skipped``);
 - contact attracts only from outside an object (inside is the penetration term's job) and by
   default moves only the body (``contact_moves_scene``);
-- body-ground moves the floor as well as the body (``body_ground_moves_floor``): the Stage I
-  floor (from box bottoms and size priors) and the body's depth are both uncertain, and the
-  joint term lets each pull the other (at lambda6 = 1e2, median PJE 218 mm without it, 168 with);
+- body-ground moves only the body (``body_ground_moves_floor`` off). The floor still moves:
+  every box stands on it inside the autograd graph
+  (:meth:`holoscene.fit_scene.SceneState.box_centre`), so the boxes' reprojection and size
+  priors move it, as in the initialiser's floor solve. Before that coupling the floor moved only
+  by lambda4 (and by the float rounding of lambda3's |bottom - floor|: up to 27 cm of drift over
+  the rounds); with it, lambda4 on the floor cost 1.5 points of 3D IoU for 2 mm of PJE (seeds 0-29);
 - body-scene penetration also counts object surface inside the body (``object_in_body``);
 - before the first round the body is rescaled about the camera onto the floor
   (``body_on_floor``): Stage I gives every body the mean height, so its depth is off by the
   person's height ratio (on the 30 scenes the Stage I depth error tracked the height error with
   r = 0.93), and lambda4 alone moved the floor to the body rather than the body to the floor;
-- every box is kept standing on the floor after each scene step (``objects_on_floor``, as in
-  Stage I): lambda3 alone let the penetration term push a chair 7 cm into the floor rather than
+- every box stands on the floor (``objects_on_floor``, as in Stage I; in the graph, see above):
+  lambda3 alone let the penetration term push a chair 7 cm into the floor rather than
   lift its sitter (the physics check flagged it). On the 30 scenes the constraint is within the
   run-to-run spread (2026-12-16: 3D IoU 33.7 -> 34.0 %, PJE 198 -> 200 mm, penetration under
   2 cm 80 -> 77 %); with it, lambda3 has no gradient left (every bottom is on the floor);
@@ -57,6 +66,7 @@ import torch
 
 from holoscene.body.model import CONTACT_REGIONS, BodyModel, BodyOutput, BodyParams, rescale_body
 from holoscene.camera import Intrinsics, world_from_cam
+from holoscene.errors import FitError
 from holoscene.fit_body import (
     BodyFitConfig,
     BodyProblem,
@@ -81,7 +91,7 @@ TERMS = ("reprojection", "object_penetration", "object_ground", "body_ground", "
 @dataclass(frozen=True)
 class JointFitConfig:
     """Stage II settings. The lambdas default to the paper's values (lambda1..lambda5; lambda6
-    is 1e3 against the paper's 1e2, see the module docstring)."""
+    is 1e5 on the body and 1e3 on the objects against the paper's 1e2, see the module docstring)."""
 
     outer_iterations: int = 20     #: body/scene rounds (the paper's)
     body_iterations: int = 3       #: L-BFGS iterations per round (the paper's)
@@ -99,7 +109,7 @@ class JointFitConfig:
     object_ground: float = 10.0    #: lambda3
     body_ground: float = 20.0      #: lambda4
     contact: float = 1e3           #: lambda5
-    body_penetration: float = 1e3  #: lambda6 (the paper: 1e2)
+    body_penetration: float = 1e5  #: lambda6 of the body step (the paper: 1e2)
     size_prior: float = 100.0      #: ours (see holoscene.fit_scene)
     contact_rho: float = 0.05
     contact_max_angle_deg: float = 45.0
@@ -109,17 +119,23 @@ class JointFitConfig:
     #: contact dragging furniture toward the body cost 2D and 3D IoU and pressed objects into the
     #: body (benchmarks/scene_fit.py); PROX, whose term this is, keeps the scene fixed.
     contact_moves_scene: bool = False
-    #: let the body-ground term move the floor (in the scene step) as well as the body. Measured
-    #: before ``body_on_floor``, with 5 long rounds: it lowered mean and median PJE (250 -> 238,
-    #: 218 -> 168 mm at lambda6 = 1e2) for 1 point of 3D IoU; a wrong Stage I body can drag the floor.
-    body_ground_moves_floor: bool = True
+    #: let the body-ground term move the floor (in the scene step) as well as the body. It did
+    #: while nothing else moved the floor in Stage II; now the boxes' own terms move it (see the
+    #: module docstring) and lambda4 on the floor cost 1.5 points of 3D IoU for 2 mm of PJE.
+    body_ground_moves_floor: bool = False
     #: count body-scene penetration both ways: body vertices inside objects (the paper's term)
     #: and object surface samples inside the body (a chair back through a torso leaves no body
     #: vertex deeper than half the back's thickness; see holoscene.losses.joint.object_in_body).
     object_in_body: bool = True
     #: let the body-scene penetration term move the objects as well as the body (the paper's
     #: joint step). Off, the body alone stayed inside its chair even at lambda6 = 1e4.
-    penetration_moves_scene: bool = True
+    #: lambda6 of the scene step, and in how many of the last rounds the penetration term moves
+    #: the objects at all (their centres and sizes, never the floor); 0: only the body gives way,
+    #: ``outer_iterations``: every round, the paper's joint step. Ours: the body side is far
+    #: stronger (``body_penetration``) and the objects give way only at the end, to clear what the
+    #: body cannot (a foot in a table leg) -- see the module docstring.
+    scene_penetration: float = 1e3
+    scene_penetration_rounds: int = 3
     #: before the first round, rescale the body about the camera (height and depth together, the
     #: image unchanged: :func:`holoscene.body.model.rescale_body`) so that its soles meet the
     #: floor (:func:`floor_depth_factor`). The Stage I body has the population's mean height, so
@@ -185,6 +201,7 @@ class _Body:
     subset_contact: torch.Tensor
     problem: BodyProblem | None = None
     normals: torch.Tensor | None = None
+    diverged: int = 0  # body steps that ended non-finite and were skipped
 
 
 def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torch.Tensor,
@@ -228,7 +245,7 @@ def _refresh(body: _Body, state: SceneState, config: JointFitConfig) -> None:
         keep = torch.zeros(len(body.subset), dtype=torch.bool)
         keep[torch.argsort(sub[:, 1])[:config.lowest_vertices]] = True
         if state.num_objects:
-            dist, _ = sdf_and_normal_to_boxes(sub, state.grids, state.half_extent, state.centre, state.size(),
+            dist, _ = sdf_and_normal_to_boxes(sub, state.grids, state.half_extent, state.box_centre(), state.size(),
                                               state.yaw)
             keep |= dist.min(dim=0).values < config.active_distance_m  # near, or inside at any depth
     body.ids = body.subset[keep]
@@ -241,13 +258,15 @@ def _joint_terms(state: SceneState, verts_world: torch.Tensor, body: _Body,
                  config: JointFitConfig) -> dict[str, torch.Tensor]:
     """The joint terms on the vertex subset; the sums over vertices (contact, penetration) are
     scaled by the subsampling stride so that they estimate the paper's sums over all vertices."""
-    size = state.size()
+    # the boxes on a floor these terms cannot move: a body in a chair pushes the chair, not the
+    # floor under every object (only body-ground, when it may, and the boxes' reprojection move it)
+    size, centre = state.size(), state.box_centre(floor_gradient=False)
     out = {"body_ground": LJ.body_ground(verts_world, state.floor_y)}
     if not state.num_objects or not (config.contact or config.body_penetration):
         return out  # contact and penetration are 0 without objects
     # one sampling of the objects' distance fields serves both terms (the contact vertices are
     # most of the active subset)
-    dist, normal = sdf_and_normal_to_boxes(verts_world, state.grids, state.half_extent, state.centre, size,
+    dist, normal = sdf_and_normal_to_boxes(verts_world, state.grids, state.half_extent, centre, size,
                                            state.yaw)
     if config.contact:
         mask = body.is_contact
@@ -256,7 +275,7 @@ def _joint_terms(state: SceneState, verts_world: torch.Tensor, body: _Body,
     if config.body_penetration:
         out["body_penetration"] = config.vertex_stride * LJ.penetration_from_sdf(dist)
         if config.object_in_body:
-            surface = place_points(state.surface, state.centre, size, state.yaw)
+            surface = place_points(state.surface, centre, size, state.yaw)
             out["body_penetration"] = out["body_penetration"] + LJ.object_in_body(
                 surface, verts_world, body.normals)
     return out
@@ -276,27 +295,36 @@ def _body_step(body: _Body, state: SceneState, config: JointFitConfig) -> int:
         return weighted_sum(joint, weights).reshape(1)
 
     stage = replace(body.terms.stage, iterations=config.body_iterations)
-    params, _, count = run_stage(body.problem, body.params, stage, body.terms.config, extra)
+    try:
+        params, _, count = run_stage(body.problem, body.params, stage, body.terms.config, extra)
+    except FitError as err:  # a non-finite loss: keep the body of the last round
+        logger.warning("stage II: body step skipped (%s)", err)
+        body.diverged += 1
+        return 0
     body.params = params
     return count
 
 
 def _scene_step(body: _Body | None, state: SceneState, intr: Intrinsics, opt: torch.optim.Optimizer,
-                config: JointFitConfig) -> None:
+                config: JointFitConfig, moves_objects: bool) -> None:
+    """Adam on the boxes and the floor; ``moves_objects``: the body-scene penetration term acts
+    (at ``scene_penetration``) this round."""
     weights = config.weights()
     if not config.contact_moves_scene:
         weights["contact"] = 0.0
     if not config.body_ground_moves_floor:
         weights["body_ground"] = 0.0
-    if not config.penetration_moves_scene:
+    if not moves_objects:
         weights["body_penetration"] = 0.0
+    elif weights["body_penetration"]:
+        weights["body_penetration"] = config.scene_penetration
     if body is not None:
         with torch.no_grad():
             verts = _posed_world(body, body.params)
     for _ in range(config.scene_iterations):
         opt.zero_grad()
         terms = scene_losses(state, intr, config.reprojection_beta_px)
-        terms["object_ground"] = LS.object_ground(state.centre, state.size(), state.floor_y)
+        terms["object_ground"] = LS.object_ground(state.box_centre(), state.size(), state.floor_y)
         if body is not None:
             terms.update(_joint_terms(state, verts, body, config if config.contact_moves_scene
                                       else replace(config, contact=0.0)))
@@ -329,13 +357,14 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
             rescale = factor
             logger.debug("stage II: body rescaled by %.3f to stand on the floor", factor)
     leaves = [state.centre, state.log_size, state.floor_y]
+    state.on_floor = config.objects_on_floor
     for p in leaves:
         p.requires_grad_(True)
     opt = torch.optim.Adam([{"params": [state.centre], "lr": config.lr_centre},
                             {"params": [state.log_size], "lr": config.lr_log_size},
                             {"params": [state.floor_y], "lr": config.lr_floor}])
     evaluations, body_s, scene_s = 0, 0.0, 0.0
-    for _ in range(config.outer_iterations):
+    for k in range(config.outer_iterations):
         if b is not None:
             _refresh(b, state, config)
         if b is not None and config.optimise_body:
@@ -344,10 +373,12 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
             body_s += time.perf_counter() - t
         if config.optimise_scene:
             t = time.perf_counter()
-            _scene_step(b, state, intr, opt, config)
+            last = k >= config.outer_iterations - config.scene_penetration_rounds
+            _scene_step(b, state, intr, opt, config, last)
             scene_s += time.perf_counter() - t
     for p in leaves:
         p.requires_grad_(False)
     log = {"seconds": time.perf_counter() - t0, "body_seconds": body_s, "scene_seconds": scene_s,
-           "body_evaluations": evaluations, "body_rescale": rescale}
+           "body_evaluations": evaluations, "body_rescale": rescale,
+           "body_steps_skipped": 0 if b is None else b.diverged}
     return (b.params if b is not None else None), log

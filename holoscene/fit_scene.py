@@ -71,6 +71,8 @@ class SceneState:
         surface: (O, N, 3) each template's surface samples (unit cube), for object-in-body.
         cells: (C, 3) unit-cube cell centres; cell_weight: (O, C) inside-own-mesh mask.
         boxes_2d: (O, 4) detected boxes (px).
+        on_floor: the boxes stand on the floor (:meth:`box_centre`); set by each stage from its
+            ``objects_on_floor``.
     """
 
     def __init__(self, init: SceneInit, prior_size: np.ndarray, templates: list[Template],
@@ -82,6 +84,7 @@ class SceneState:
         self.pitch = torch.tensor(init.pitch, dtype=f32)
         self.roll = torch.tensor(init.roll, dtype=f32)
         self.floor_y = torch.tensor(init.floor_y, dtype=f32)
+        self.on_floor = False
         self.layout_centre = torch.tensor(init.layout_centre, dtype=f32)
         self.layout_size = torch.tensor(init.layout_size, dtype=f32)
         self.prior_size = torch.tensor(prior_size, dtype=f32).reshape(-1, 3)
@@ -106,9 +109,24 @@ class SceneState:
     def size(self) -> torch.Tensor:
         return self.log_size.exp()
 
+    def box_centre(self, floor_gradient: bool = True) -> torch.Tensor:
+        """(O, 3) the boxes' centres as every loss reads them (world, metres).
+
+        With ``on_floor`` the height is not free: y = floor_y + half the box's height, inside the
+        autograd graph, so a loss that moves the floor moves every box with it and the boxes'
+        reprojection pulls back on the floor (as in the initialiser's joint floor solve). The
+        ``centre`` leaf then only carries x and z (its y gets no gradient; :meth:`stand_on_floor`
+        keeps it equal to this for readers of the state).
+        """
+        if not self.on_floor:
+            return self.centre
+        floor = self.floor_y if floor_gradient else self.floor_y.detach()
+        y = floor + self.size()[:, 1] / 2
+        return torch.stack([self.centre[:, 0], y, self.centre[:, 2]], dim=1)
+
     def corners_cam(self) -> torch.Tensor:
         """(O, 8, 3) box corners in the camera frame."""
-        return world_to_cam(box_corners_world(self.centre, self.size(), self.yaw), self.pitch, self.roll)
+        return world_to_cam(box_corners_world(self.box_centre(), self.size(), self.yaw), self.pitch, self.roll)
 
     def stand_on_floor(self) -> None:
         """Put every box's bottom on the floor (in place, outside autograd): centre y =
@@ -119,7 +137,8 @@ class SceneState:
     def outline_cam(self) -> torch.Tensor:
         """(O, P, 3) the placed templates' outline points in the camera frame (their projections
         bound each object's image box)."""
-        return world_to_cam(place_points(self.outline, self.centre, self.size(), self.yaw), self.pitch, self.roll)
+        return world_to_cam(place_points(self.outline, self.box_centre(), self.size(), self.yaw), self.pitch,
+                            self.roll)
 
     def detached_copy(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k).detach().numpy().copy() for k in
@@ -139,7 +158,7 @@ def scene_losses(state: SceneState, intr: Intrinsics, beta_px: float) -> dict[st
     size = state.size()
     out = {"reprojection": LS.box_reprojection(state.outline_cam(), state.boxes_2d, intr, beta_px)}
     out["object_penetration"] = LS.object_penetration(state.cells, state.cell_weight, state.grids,
-                                                      state.half_extent, state.centre, size, state.yaw)
+                                                      state.half_extent, state.box_centre(), size, state.yaw)
     ratio = state.log_size - state.prior_size.log()
     out["size_prior"] = (ratio**2).sum(dim=1).mean() if state.num_objects else size.sum() * 0.0
     return out
@@ -166,6 +185,7 @@ def fit_scene_stage1(state: SceneState, intr: Intrinsics, config: SceneFitConfig
     if config.optimise_camera:
         groups.append({"params": [state.pitch, state.roll], "lr": config.lr_camera})
     leaves = [p for g in groups for p in g["params"]]
+    state.on_floor = config.objects_on_floor
     for p in leaves:
         p.requires_grad_(True)
     opt = torch.optim.Adam(groups)

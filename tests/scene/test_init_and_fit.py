@@ -109,6 +109,40 @@ def test_stage2_without_a_body_puts_objects_on_the_floor():
     assert np.abs(b3 - FLOOR).max() < 1e-5  # the default keeps every box standing on the floor
 
 
+def test_boxes_on_the_floor_follow_it_inside_the_graph():
+    centre, boxes = _scene(SIZES[:2], XZ[:2], YAWS[:2])
+    state = _state(centre, SIZES[:2], boxes, YAWS[:2], FLOOR)
+    state.on_floor = True
+    state.floor_y.requires_grad_(True)
+    placed = state.box_centre()
+    bottom = placed[:, 1] - state.size()[:, 1] / 2
+    assert torch.allclose(bottom, torch.full((2,), FLOOR), atol=1e-6)
+    # a box's reprojection pulls on the floor (it did not when the floor only re-placed the boxes
+    # after each step, outside autograd) ...
+    (projected_boxes(state.corners_cam(), INTR)[:, 3].sum()).backward()
+    assert abs(float(state.floor_y.grad)) > 10.0  # px per metre: a lower floor moves the bottoms down
+    # ... and the object-ground term has no gradient at all (it is exactly 0 by construction)
+    from holoscene.losses.scene import object_ground
+
+    state.floor_y.grad = None
+    object_ground(state.box_centre(), state.size(), state.floor_y).backward()
+    assert float(state.floor_y.grad) == 0.0
+    assert float(state.box_centre(floor_gradient=False)[0, 1]) == pytest.approx(float(placed[0, 1]))
+
+
+def test_stage2_without_a_body_moves_a_wrong_floor_back_under_the_boxes():
+    centre, boxes = _scene(SIZES, XZ, YAWS)
+    # the floor (and every box on it) 15 cm too high, sizes right: only the floor explains the boxes
+    start = centre + np.array([0.0, 0.15, 0.0])
+    state = _state(start, SIZES, boxes, YAWS, FLOOR + 0.15)
+    fit_joint(state, INTR, None, replace(JointFitConfig(), outer_iterations=20, scene_iterations=20))
+    # before the floor was coupled to the boxes in the graph it got only the rounding noise of
+    # lambda3 (|bottom - floor| ~ 1e-8) and stayed 12-15 cm off
+    assert float(state.floor_y) == pytest.approx(FLOOR, abs=0.03)
+    bottoms = (state.centre[:, 1] - state.size()[:, 1] / 2).detach().numpy()
+    assert np.abs(bottoms - float(state.floor_y)).max() < 1e-5
+
+
 def test_without_rejects_unknown_terms():
     with pytest.raises(ValueError, match="unknown term"):
         without(JointFitConfig(), "gravity")

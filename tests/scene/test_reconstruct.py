@@ -187,8 +187,8 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
 def test_penetration_moves_the_scene_out_of_a_fixed_body(model):
     """The bundled seated body sits a few cm inside its chair after Stage I. With the body held
     still, Stage II's body-scene penetration term must move the objects out of it when
-    ``penetration_moves_scene`` is on (exact two-way depth, trimesh) and leave them where the
-    other terms put them when it is off."""
+    it may (``scene_penetration_rounds``; exact two-way depth, trimesh) and leave them where the
+    other terms put them when it may not."""
     from holoscene.camera import world_from_cam
     from holoscene.metrics import body_object_penetration
     from holoscene.synth.scene import placed_mesh
@@ -197,7 +197,7 @@ def test_penetration_moves_the_scene_out_of_a_fixed_body(model):
     depth, moved = {}, {}
     for moves in (True, False):
         joint = replace(FAST.joint, outer_iterations=4, scene_iterations=10, optimise_body=False, contact=0.0,
-                        body_on_floor=False, penetration_moves_scene=moves)
+                        body_on_floor=False, scene_penetration_rounds=4 if moves else 0)
         rec = reconstruct(detections, model, replace(FAST, joint=joint))
         snap, body = rec.scene, rec.bodies[0]
         rot = world_from_cam(snap.pitch, snap.roll).numpy()
