@@ -208,3 +208,22 @@ def test_penetration_moves_the_scene_out_of_a_fixed_body(model):
     assert depth[False] > 0.03  # the fixed body stays deep in the chair without the term's push
     assert depth[True] < depth[False] - 0.015
     assert moved[True] > moved[False]  # the chair itself gave way
+
+
+def test_a_diverged_stage2_body_step_is_skipped_not_fatal(model, monkeypatch, caplog):
+    """A body step whose loss ends non-finite (run_stage raises FitError) keeps the last body:
+    the reconstruction finishes with the Stage I body and says so in the log."""
+    import logging
+
+    import holoscene.fit_joint as FJ
+    from holoscene.errors import FitError
+
+    def diverge(*args, **kwargs):
+        raise FitError("stage pose: every start diverged (non-finite loss)")
+
+    monkeypatch.setattr(FJ, "run_stage", diverge)
+    joint = replace(FAST.joint, outer_iterations=3, body_on_floor=False)
+    with caplog.at_level(logging.WARNING, logger="holoscene.fit_joint"):
+        rec = reconstruct(load_detections(EXAMPLE), model, replace(FAST, joint=joint))
+    assert np.array_equal(rec.bodies[0].vertices, rec.bodies_stage1[0].vertices)
+    assert sum("body step skipped" in r.getMessage() for r in caplog.records) == 3
