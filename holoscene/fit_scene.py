@@ -48,7 +48,8 @@ class SceneFitConfig:
     object_penetration: float = 0.1  #: lambda2
     size_prior: float = 100.0      #: ours, see the module docstring
     optimise_camera: bool = False  #: off: the floor solve of the initialisation set the camera
-    #: keep every box standing on the floor (its centre height follows its size after each step).
+    #: keep every box standing on the floor (its centre height is the floor + half its height, in the
+    #: graph: SceneState.box_centre).
     #: Ours: the paper's Stage I has no floor, but its boxes come from a network; ours come from
     #: the joint floor solve (holoscene.scene.floor_solve), and without the floor the size prior
     #: slides each box back along its ray to the depth of its prior size.
