@@ -98,9 +98,10 @@ def summarise(rows: list[dict]) -> dict:
 def print_table(results: dict[str, dict]) -> None:
     cols = ("iou3d", "iou2d", "height_cm", "height_med", "height<=10", "pitch_deg", "roll_deg", "pje_mm",
             "pje_med", "v2v_mm", "pen_cm", "pen<2cm", "noncol", "contact")
-    print(f"{'row':24s}" + "".join(f"{c:>11s}" for c in cols))
+    width = max([24] + [len(name) + 1 for name in results])
+    print(f"{'row':{width}s}" + "".join(f"{c:>11s}" for c in cols))
     for name, s in results.items():
-        print(f"{name:24s}" + "".join(f"{s.get(c, np.nan):11.2f}" for c in cols))
+        print(f"{name:{width}s}" + "".join(f"{s.get(c, np.nan):11.2f}" for c in cols))
 
 
 def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, ReconstructConfig]:
