@@ -318,16 +318,19 @@ def _scene_step(body: _Body | None, state: SceneState, intr: Intrinsics, opt: to
         weights["body_penetration"] = 0.0
     elif weights["body_penetration"]:
         weights["body_penetration"] = config.scene_penetration
-    if body is not None:
+    # the joint terms this step weighs (the others are not computed: in most rounds none is, and
+    # sampling the distance fields for them was most of the scene step's time)
+    joint = replace(config, contact=weights["contact"], body_penetration=weights["body_penetration"])
+    use_joint = body is not None and any(weights[t] for t in ("body_ground", "contact", "body_penetration"))
+    if use_joint:
         with torch.no_grad():
             verts = _posed_world(body, body.params)
     for _ in range(config.scene_iterations):
         opt.zero_grad()
         terms = scene_losses(state, intr, config.reprojection_beta_px)
         terms["object_ground"] = LS.object_ground(state.box_centre(), state.size(), state.floor_y)
-        if body is not None:
-            terms.update(_joint_terms(state, verts, body, config if config.contact_moves_scene
-                                      else replace(config, contact=0.0)))
+        if use_joint:
+            terms.update(_joint_terms(state, verts, body, joint))
         weighted_sum(terms, weights).backward()
         opt.step()
         if config.objects_on_floor:
