@@ -89,6 +89,9 @@ class Reconstruction:
     config: ReconstructConfig
     people_index: tuple[int, ...] = ()  # detection index of each entry of ``bodies``
     detected_keypoints: tuple[np.ndarray, ...] = ()  # (23, 3) detections of each entry of ``bodies``
+    #: Stage II's log (:func:`holoscene.fit_joint.fit_joint`): body evaluations, the body's depth
+    #: rescale, ``body_steps_skipped`` (diverged body steps kept at the last body); {} without Stage II
+    stage2_log: dict = field(default_factory=dict)
 
 
 def _snapshot(state: SceneState) -> SceneSnapshot:
@@ -165,6 +168,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
     report("stage1_scene", 0.6)
     bodies = list(bodies_stage1)
     t = time.perf_counter()
+    stage2_log: dict = {}
     if config.stage2 and (first is not None or state.num_objects):
         body = None
         if first is not None:
@@ -174,6 +178,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
         if params is not None:
             bodies[0] = _body_snapshot(model, params)
         timings.update({f"stage2_{k}": v for k, v in log.items() if k.endswith("seconds")})
+        stage2_log = {k: v for k, v in log.items() if not k.endswith("seconds")}
     timings["stage2"] = time.perf_counter() - t
     _refresh_layout(state, bodies, config.init)
     # a reused body fit took its time elsewhere: count it once
@@ -183,7 +188,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           tuple(templates), scene_init, scene_stage1, _snapshot(state), bodies_stage1,
                           tuple(bodies), None if not fits else model.faces.numpy().astype(np.int64), skipped,
                           timings, config, tuple(f.index for f in fits),
-                          tuple(detections.people[f.index].keypoints for f in fits))
+                          tuple(detections.people[f.index].keypoints for f in fits), stage2_log)
 
 
 def _cam_corners(snap: SceneSnapshot) -> np.ndarray:
@@ -221,7 +226,8 @@ def result_json(rec: Reconstruction) -> dict:
     ``center_world``, ``size`` (full extents x, y = up, z), ``yaw`` (radians about world up),
     ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians).
     ``floor``: ``normal`` (unit, pointing up, camera frame) and ``offset`` (metres) with
-    normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height.
+    normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height. ``stage2``:
+    the joint fit's counters (``body_steps_skipped``: diverged body steps, kept at the last body).
     """
     snap, intr = rec.scene, rec.intrinsics
     rot = world_from_cam(snap.pitch, snap.roll).numpy()
@@ -245,5 +251,6 @@ def result_json(rec: Reconstruction) -> dict:
         "people": people,
         "skipped_people": [{"index": i, "reason": r} for i, r in rec.skipped_people],
         "timings_s": rec.timings,
+        "stage2": rec.stage2_log,
         "config": rec.config.to_dict(),
     }

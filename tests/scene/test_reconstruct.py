@@ -15,7 +15,7 @@ from holoscene.fit_joint import JointFitConfig
 from holoscene.fit_scene import SceneFitConfig
 from holoscene.io import load_detections, parse_detections
 from holoscene.outputs import write_outputs
-from holoscene.reconstruct import ReconstructConfig, reconstruct
+from holoscene.reconstruct import ReconstructConfig, reconstruct, result_json
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "scene_sitting.json"
 
@@ -227,3 +227,4 @@ def test_a_diverged_stage2_body_step_is_skipped_not_fatal(model, monkeypatch, ca
         rec = reconstruct(load_detections(EXAMPLE), model, replace(FAST, joint=joint))
     assert np.array_equal(rec.bodies[0].vertices, rec.bodies_stage1[0].vertices)
     assert sum("body step skipped" in r.getMessage() for r in caplog.records) == 3
+    assert result_json(rec)["stage2"]["body_steps_skipped"] == 3
