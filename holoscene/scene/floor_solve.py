@@ -38,7 +38,12 @@ from holoscene.scene.boxes import place_points, unit_corners, world_to_cam
 class FloorSolveConfig:
     """Noise scales (dimensionless unless stated) and the solver's budget."""
 
-    box_sigma: float = 0.04       #: box edge noise, fraction of the box's width / height
+    #: box edge noise, fraction of the box's width / height: detector jitter (3 % in the benchmark)
+    #: plus what the model gets wrong (a template's outline unlike the object's, the yaw on a
+    #: 15-degree grid, a truncated object's edge at the border). 0.04 trusted the edges too much:
+    #: 0.08 gave 3D IoU 38.75 vs 37.59 and camera height 12.4 vs 14.2 cm on seeds 0-29 (full
+    #: pipeline), 31.64 vs 31.55 and 20.3 vs 20.2 cm on held-out seeds 100-159; 0.12: no better.
+    box_sigma: float = 0.08
     size_sigma: float = 0.12      #: spread of true sizes about the category prior (log)
     foot_sigma: float = 0.10      #: spread of the Stage I body's depth (log)
     iterations: int = 80          #: L-BFGS iterations

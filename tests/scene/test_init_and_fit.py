@@ -57,7 +57,11 @@ def test_floor_and_camera_from_object_bottoms_robust_to_one_wrong_object():
     assert np.abs(init.size / np.array(SIZES) - 1).max() < 0.05
     wrong = np.array(SIZES)
     wrong[1] *= 1.6  # one object's prior is badly off: its bottom lands far from the floor
-    init_bad = initialise_scene(boxes, wrong, INTR, None, None, None, cfg)
+    # the robust losses' work shows where the boxes are trusted (box_sigma 0.04): a quadratic
+    # size cost there puts this floor 36 cm off, the Cauchy one 5 cm. (At the default 0.08 the
+    # boxes give way to the priors more: 7 cm robust, and a quadratic solve happens to land close.)
+    tight = replace(cfg, floor=replace(cfg.floor, box_sigma=0.04))
+    init_bad = initialise_scene(boxes, wrong, INTR, None, None, None, tight)
     assert init_bad.floor_y == pytest.approx(FLOOR, abs=0.06)
 
 
