@@ -165,7 +165,7 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     detections = result[0]
     body_fit = fit_people(detections, model, FAST.body)
     soles = model.region_vertex_ids("soles").numpy()
-    out, low_of = {}, {}
+    out, low_off = {}, None
     for on in (True, False):
         joint = replace(FAST.joint, outer_iterations=0, body_on_floor=on)
         out[on] = reconstruct(detections, model, replace(FAST, joint=joint), body_result=body_fit)
@@ -173,17 +173,17 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
         rot = world_from_cam(r.scene.pitch, r.scene.roll).numpy()
         low = np.sort((r.bodies[0].vertices[soles] @ rot.T)[:, 1])[:20].mean()
         gap = abs(low - r.scene.floor_y)
-        low_of[on] = low
         if on:
             assert gap < 0.005
         else:
+            low_off = low
             assert gap > 0.01 and np.allclose(r.bodies[0].vertices, r.bodies_stage1[0].vertices)
     on = out[True]
     uv = lambda kp: kp[:, :2] / kp[:, 2:] * on.intrinsics.fx
     assert np.abs(uv(on.bodies[0].keypoints) - uv(on.bodies_stage1[0].keypoints)).mean() < 1.5
     depth_ratio = on.bodies[0].keypoints[:, 2].mean() / on.bodies_stage1[0].keypoints[:, 2].mean()
     # a scaling about the camera by k takes the soles' height y to k y: k = floor / Stage I soles
-    assert depth_ratio == pytest.approx(out[False].scene.floor_y / low_of[False], abs=2e-3)
+    assert depth_ratio == pytest.approx(out[False].scene.floor_y / low_off, abs=2e-3)
     assert abs(depth_ratio - 1) > 0.005  # and it moved (the Stage I soles were over 1 cm off)
 
 
