@@ -135,7 +135,24 @@ def solve_candidates(boxes_2d: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, 
 
     opt.step(closure)
     with torch.no_grad():
-        return centre().view(o, k, 3).double().numpy(), per_candidate().view(o, k).double().numpy()
+        centres, err = centre().view(o, k, 3).double().numpy(), per_candidate().view(o, k).double().numpy()
+    # a candidate that runs off (behind the camera, where projections are clamped, and on to an
+    # overflow) spoils the shared line search of every other: its objects are solved again one at
+    # a time, and what still diverges keeps its start and can never be picked (argmin would take a
+    # NaN error first)
+    bad = ~(np.isfinite(centres).all(axis=2) & np.isfinite(err))
+    if bad.any() and o > 1:
+        logger.debug("box solve: %d of %d candidates diverged; solving their objects alone", int(bad.sum()), bad.size)
+        for i in np.flatnonzero(bad.any(axis=1)):
+            centres[i], err[i] = (a[0] for a in solve_candidates(
+                boxes_2d[i:i + 1], sizes[i:i + 1], yaws, intr, pitch, roll, iterations,
+                None if outline is None else outline[i:i + 1]))
+        bad = ~(np.isfinite(centres).all(axis=2) & np.isfinite(err))
+    if bad.any():
+        logger.warning("box solve: %d of %d yaw candidates diverged and are dropped", int(bad.sum()), bad.size)
+        centres[bad] = start.reshape(o, k, 3)[bad]
+        err[bad] = np.inf
+    return centres, err
 
 
 def body_seat(centre: np.ndarray, pitch: float, roll: float, floor_y: float, keypoints_cam: np.ndarray,

@@ -47,6 +47,27 @@ def test_yaw_of_a_small_square_piece_is_not_identifiable_from_its_box():
     assert err.max() < 0.5
 
 
+def test_a_diverging_yaw_candidate_does_not_spoil_the_others():
+    # benchmark seed 104 with a measured tilt: solved together, some candidates of this desk and
+    # bookshelf ran off to non-finite centres (the shared L-BFGS line search), and argmin picked a
+    # NaN; each object alone converges
+    from holoscene.scene.init import solve_candidates
+    from holoscene.scene.templates import stack_outlines, templates_for
+
+    # the exact numbers: rounded to 3 decimals they converge together too
+    boxes = np.array([[14.23205169913022, 230.30417693033914, 324.44556484004886, 421.44094278317147],
+                      [55.39330116840774, 33.082736558096215, 213.77301338814334, 373.1334799106316]])
+    pitch, roll = 0.16997612652052493, 0.04798434610520447
+    sizes = np.array([[1.38, 0.78, 0.72], [0.9, 1.8, 0.35]])
+    outline = stack_outlines([templates_for("desk", None)[0], templates_for("bookshelf", None)[0]])
+    yaws = -math.pi / 2 + math.pi * np.arange(12) / 12
+    centres, err = solve_candidates(boxes, sizes, yaws, INTR, pitch, roll, 60, outline)
+    assert np.isfinite(centres).all() and np.isfinite(err).all()
+    for i in range(2):
+        _, alone = solve_candidates(boxes[i:i + 1], sizes[i:i + 1], yaws, INTR, pitch, roll, 60, outline[i:i + 1])
+        assert err[i].min() <= alone.min() + 0.5  # the best candidate as good as solving it alone
+
+
 def test_floor_and_camera_from_object_bottoms_robust_to_one_wrong_object():
     _, boxes = _scene(SIZES, XZ, YAWS)
     # boxes alone hold the pitch weakly (the default prior, here 1.1 deg off, pulls it): 0.6 deg
