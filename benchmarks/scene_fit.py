@@ -1,6 +1,7 @@
 """Scene benchmark: the paper's tables on synthetic scenes with ground truth.
 
     python benchmarks/scene_fit.py [--scenes 30] [--ablations] [--threads 1] [--jobs 1] [--draws 1]
+                                   [--tilt-noise DEG ...]
 
 Rows: "initialisation" (our geometric scene initialiser, with the Stage I body), "Stage I
 only", "full" (Stage I + II); with --ablations one row per loss switched off (Stage I and II
@@ -15,6 +16,11 @@ in objects and object surface in the body), share of scenes under 2 cm, non-coll
 contact score; then the same for the scenes whose Stage I body is sane (PJE < 300 mm), and the
 time per stage (median seconds). The Stage I body fit is computed once
 per scene and shared by every row.
+
+``--tilt-noise 1.0 2.0`` adds, per value s, the rows "initialisation, tilt +-s deg", "Stage I
+only, tilt +-s deg" and "full, tilt +-s deg": the same scenes with a measured camera tilt in the detections (``camera_tilt``:
+the true pitch and roll plus Gaussian noise of s degrees, seeded by the scene, given with
+``sigma`` = s), as a phone's gravity sensor would give it.
 
 Stage II is sensitive to float-level changes (a non-convex alternation whose active sets switch
 at thresholds), so one table is one draw. ``--draws N`` runs every row N times, draw k with
@@ -42,6 +48,7 @@ from holoscene.body.anny_model import get_anny_body
 from holoscene.camera import world_from_cam
 from holoscene.fit_body import fit_people
 from holoscene.fit_joint import without
+from holoscene.io import CameraTilt
 from holoscene.losses.scene import projected_boxes
 from holoscene.metrics import (
     angle_error_deg,
@@ -142,10 +149,24 @@ def perturbed(config: ReconstructConfig, draw: int) -> ReconstructConfig:
     return replace(config, joint=replace(config.joint, lr_centre=config.joint.lr_centre * (1.0 + 1e-5 * draw)))
 
 
+def tilt_rows(noise_deg: float) -> tuple[str, str, str]:
+    """The names of the three rows of a ``--tilt-noise`` value."""
+    return tuple(f"{stage}, tilt +-{noise_deg:g} deg" for stage in ("initialisation", "Stage I only", "full"))
+
+
+def measured_tilt(scene, noise_deg: float) -> CameraTilt:
+    """The scene's true pitch and roll plus Gaussian noise of ``noise_deg`` degrees (seeded by the
+    scene's seed and the noise), with that spread as its sigma."""
+    rng = np.random.default_rng([scene.seed, int(round(noise_deg * 1000))])
+    noise = np.radians(noise_deg) * rng.standard_normal(2)
+    return CameraTilt(float(scene.pitch + noise[0]), float(scene.roll + noise[1]), max(np.radians(noise_deg), 1e-4))
+
+
 def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
-              draws: int = 1) -> tuple[list[dict], dict, str]:
+              draws: int = 1, tilt_noise: tuple[float, ...] = ()) -> tuple[list[dict], dict, str]:
     """One scene through every variant, ``draws`` times (:func:`perturbed`; the Stage I body fit
-    shared): per draw its metric rows, the first draw's "full" timings and a progress line."""
+    shared): per draw its metric rows, the first draw's "full" timings and a progress line.
+    ``tilt_noise``: the ``--tilt-noise`` values (degrees), run on the first draw only."""
     torch.set_num_threads(threads)
     model = get_anny_body()
     base = variants["full"]
@@ -173,6 +194,15 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
                     # the neighbours (one thread: CPU time is the work itself)
                     times = {**rec.timings, "total": total, "total_cpu": total_cpu}
         per_draw.append(rows)
+    for noise in tilt_noise:
+        detections = replace(scene.detections, camera_tilt=measured_tilt(scene, noise))
+        rec = reconstruct(detections, model, base, body_result=body_fit)
+        body1 = rec.bodies_stage1[0] if rec.bodies_stage1 else None
+        init_row, stage1_row, full_row = tilt_rows(noise)
+        per_draw[0][init_row] = scene_metrics(scene, rec.scene_init, body1, rec.templates, rec.body_faces)
+        per_draw[0][stage1_row] = scene_metrics(scene, rec.scene_stage1, body1, rec.templates, rec.body_faces)
+        per_draw[0][full_row] = scene_metrics(scene, rec.scene, rec.bodies[0] if rec.bodies else None,
+                                              rec.templates, rec.body_faces)
     rows = per_draw[0]
     f, s1 = rows["full"], rows["Stage I only"]
     line = (f"seed {seed:3d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
@@ -191,9 +221,13 @@ def main() -> int:
     ap.add_argument("--body-ground", type=float, default=None, help="override lambda4 (default: the paper's 20)")
     ap.add_argument("--draws", type=int, default=1,
                     help="run every row this many times with a 1e-5 change of Stage II's lr_centre and print the spread")
+    ap.add_argument("--tilt-noise", type=float, nargs="+", default=[], metavar="DEG",
+                    help="also run every scene with a measured camera tilt (truth + this much Gaussian noise, degrees)")
     args = ap.parse_args()
     if args.draws < 1 or args.scenes < 1:
         ap.error("--draws and --scenes must be at least 1")
+    if any(not 0.0 <= n <= 20.0 for n in args.tilt_noise):
+        ap.error("--tilt-noise values must be in [0, 20] degrees")
     torch.set_num_threads(args.threads)
     logging.basicConfig(level=logging.WARNING)
     get_anny_body()  # build (or load) the model once before any worker needs it
@@ -203,17 +237,19 @@ def main() -> int:
     variants = variants_for(base, args.ablations)
     seeds = list(range(args.first_seed, args.first_seed + args.scenes))
     names = ["initialisation", "Stage I only", *variants]
+    tilt_names = [name for n in args.tilt_noise for name in tilt_rows(n)]
     draws: list[dict[str, list[dict]]] = [{k: [] for k in names} for _ in range(args.draws)]
+    draws[0].update({k: [] for k in tilt_names})
     times: dict[str, list[float]] = {}
     if args.jobs > 1:
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(args.jobs) as pool:
             for result in pool.imap(partial(run_scene, variants=variants, threads=args.threads,
-                                            draws=args.draws), seeds):
+                                            draws=args.draws, tilt_noise=tuple(args.tilt_noise)), seeds):
                 _collect(result, draws, times)
     else:
         for seed in seeds:
-            _collect(run_scene(seed, variants, args.threads, args.draws), draws, times)
+            _collect(run_scene(seed, variants, args.threads, args.draws, tuple(args.tilt_noise)), draws, times)
     rows = draws[0]
     print(f"\n{args.scenes} scenes (seeds {seeds[0]}..{seeds[-1]}), torch threads {args.threads}, "
           f"jobs {args.jobs}\n")

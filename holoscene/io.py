@@ -4,9 +4,15 @@ The detections format (one for the whole project)::
 
     {"image_size": [w, h],
      "camera": {"fx": ..., "fy": ..., "cx": ..., "cy": ...},          # optional
+     "camera_tilt": {"pitch": ..., "roll": ..., "sigma": ...},       # optional, radians
      "people": [{"format": "coco17" | "body25" | "mediapipe33",
                  "keypoints": [[x, y, c], ...]}],
      "objects": [{"category": "chair", "bbox": [x1, y1, x2, y2], "score": 0.9}]}
+
+``camera_tilt`` is a measured camera pitch and roll (radians, the sign conventions of
+``result.json``'s ``camera``: pitch > 0 looks down) with its spread ``sigma`` (radians, default
+1 degree), e.g. from a phone's gravity sensor or a levelled tripod. The scene fit then takes it
+as a prior on the camera, weighed against what the boxes and the body say.
 
 OpenPose's own ``{"people": [{"pose_keypoints_2d": [x, y, c, ...]}]}`` is accepted too (it
 then needs ``image_size`` beside it, or the caller passes one). A keypoint with confidence 0 is
@@ -61,6 +67,22 @@ class ObjectDetection:
     score: float = 1.0
 
 
+#: default spread of a measured camera tilt (radians): a phone's gravity sensor is good to well
+#: under a degree when the phone is still, a hand-held shot less
+DEFAULT_TILT_SIGMA = math.radians(1.0)
+MAX_TILT = math.radians(80.0)
+
+
+@dataclass(frozen=True)
+class CameraTilt:
+    """A measured camera orientation relative to gravity: ``pitch`` and ``roll`` (radians, the
+    conventions of :func:`holoscene.camera.world_from_cam`) and their spread ``sigma`` (radians)."""
+
+    pitch: float
+    roll: float
+    sigma: float = DEFAULT_TILT_SIGMA
+
+
 @dataclass(frozen=True)
 class Detections:
     """Everything the fit starts from: image size, intrinsics, people and objects."""
@@ -69,6 +91,7 @@ class Detections:
     people: tuple[PersonDetection, ...]
     objects: tuple[ObjectDetection, ...] = field(default_factory=tuple)
     camera_given: bool = False
+    camera_tilt: CameraTilt | None = None
 
 
 def _number(value: Any, where: str) -> float:
@@ -99,6 +122,26 @@ def _camera(raw: Any, width: int, height: int) -> Intrinsics:
             raise InputError(f"camera.{key}", "is required when camera is given")
         values[key] = _number(raw[key], f"camera.{key}")
     return Intrinsics(width=width, height=height, **values)
+
+
+def _camera_tilt(raw: Any) -> CameraTilt:
+    if not isinstance(raw, dict):
+        raise InputError("camera_tilt", f"expected an object with pitch, roll (and sigma), got {type(raw).__name__}")
+    unknown = sorted(set(raw) - {"pitch", "roll", "sigma"})
+    if unknown:
+        raise InputError(f"camera_tilt.{unknown[0]}", "unknown key; expected pitch, roll, sigma (radians)")
+    values = {}
+    for key in ("pitch", "roll"):
+        if key not in raw:
+            raise InputError(f"camera_tilt.{key}", "is required when camera_tilt is given (radians)")
+        values[key] = _number(raw[key], f"camera_tilt.{key}")
+        if abs(values[key]) > MAX_TILT:
+            raise InputError(f"camera_tilt.{key}", f"must be within +-{MAX_TILT:.3f} rad (80 degrees), "
+                                                   f"got {values[key]!r}: degrees given as radians?")
+    sigma = _number(raw.get("sigma", DEFAULT_TILT_SIGMA), "camera_tilt.sigma")
+    if not 1e-4 <= sigma <= 0.5:
+        raise InputError("camera_tilt.sigma", f"must be in [0.0001, 0.5] rad, got {sigma!r}")
+    return CameraTilt(values["pitch"], values["roll"], sigma)
 
 
 def parse_keypoints(raw: Any, fmt: str, where: str, width: int, height: int) -> np.ndarray:
@@ -188,6 +231,7 @@ def parse_detections(raw: Any, image_size: tuple[int, int] | None = None) -> Det
         raise InputError("image_size", "is required: [width, height] in pixels")
     camera_given = raw.get("camera") is not None
     intr = _camera(raw["camera"], width, height) if camera_given else Intrinsics.default_for_image(width, height)
+    tilt = _camera_tilt(raw["camera_tilt"]) if raw.get("camera_tilt") is not None else None
     people_raw = raw.get("people")
     if people_raw is None:
         people_raw = []
@@ -218,7 +262,8 @@ def parse_detections(raw: Any, image_size: tuple[int, int] | None = None) -> Det
     objects = tuple(_object(o, f"objects[{i}]", width, height) for i, o in enumerate(objects_raw))
     if not people and not objects:
         raise InputError("people", "no person and no object in the detections: nothing to fit")
-    return Detections(intrinsics=intr, people=tuple(people), objects=objects, camera_given=camera_given)
+    return Detections(intrinsics=intr, people=tuple(people), objects=objects, camera_given=camera_given,
+                      camera_tilt=tilt)
 
 
 def load_detections(path: str | Path, image_size: tuple[int, int] | None = None) -> Detections:

@@ -33,6 +33,7 @@ from holoscene.fit_scene import SceneFitConfig, SceneState, fit_scene_stage1
 from holoscene.io import Detections
 from holoscene.scene.boxes import box_corners_world
 from holoscene.scene.categories import resolve_category
+from holoscene.scene.floor_solve import CameraPrior
 from holoscene.scene.init import SceneInit, SceneInitConfig, initialise_scene, layout_around
 from holoscene.scene.templates import Template, load_library, stack_outlines, templates_for
 
@@ -108,6 +109,12 @@ def _body_snapshot(model: BodyModel, params: BodyParams) -> BodySnapshot:
     return BodySnapshot(params.detach(), out.vertices[0].double().numpy(), out.keypoints[0].double().numpy())
 
 
+def _tilt_prior(detections: Detections) -> CameraPrior | None:
+    """The detections' measured camera tilt as a camera prior of the initialisation, or None."""
+    t = detections.camera_tilt
+    return None if t is None else CameraPrior(t.pitch, t.roll, t.sigma, t.sigma)
+
+
 def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel | None,
                  config: ReconstructConfig) -> tuple[SceneState, list[str], list[Template]]:
     cats = [resolve_category(o.category) for o in detections.objects]
@@ -120,7 +127,8 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
         soles = fit.vertices[model.region_vertex_ids("soles").numpy()]
     init = initialise_scene(boxes, sizes, detections.intrinsics, None if fit is None else fit.vertices,
                             None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
-                            None if fit is None or model is None else root_up(model, fit.params))
+                            None if fit is None or model is None else root_up(model, fit.params),
+                            _tilt_prior(detections))
     state = SceneState(init, sizes, templates, boxes, config.stage1.sdf_resolution,
                        config.stage1.penetration_cells)
     return state, [c.name for c in cats], templates

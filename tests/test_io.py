@@ -59,6 +59,16 @@ def test_mediapipe_foot_index_is_big_toe():
     ({"people": [{"format": "coco17", "keypoints": _coco()}]}, "image_size"),
     ({"image_size": [640, 480], "camera": {"fx": 1, "fy": 1, "cx": 1}, "people": []}, "camera.cy"),
     ({"image_size": [640, 480], "objects": [{"category": "chair", "bbox": [10, 10, 10, 50]}]}, "objects[0].bbox"),
+    ({"image_size": [640, 480], "camera_tilt": [0.2, 0.0], "people": [{"format": "coco17", "keypoints": _coco()}]},
+     "camera_tilt"),
+    ({"image_size": [640, 480], "camera_tilt": {"pitch": 0.2}, "people": [{"format": "coco17", "keypoints": _coco()}]},
+     "camera_tilt.roll"),
+    ({"image_size": [640, 480], "camera_tilt": {"pitch": 15, "roll": 0},
+      "people": [{"format": "coco17", "keypoints": _coco()}]}, "camera_tilt.pitch"),
+    ({"image_size": [640, 480], "camera_tilt": {"pitch": 0.2, "roll": 0, "sigma": 0},
+      "people": [{"format": "coco17", "keypoints": _coco()}]}, "camera_tilt.sigma"),
+    ({"image_size": [640, 480], "camera_tilt": {"pitch": 0.2, "roll": 0, "yaw": 0},
+      "people": [{"format": "coco17", "keypoints": _coco()}]}, "camera_tilt.yaw"),
 ])
 def test_bad_input_names_the_field(doc, field):
     with pytest.raises(InputError) as info:
@@ -86,3 +96,17 @@ def test_load_detections_file_errors(tmp_path):
     good = tmp_path / "good.json"
     good.write_text(json.dumps({"image_size": [640, 480], "people": [{"format": "coco17", "keypoints": _coco(x=1)}]}))
     assert len(load_detections(good).people) == 1
+
+
+def test_camera_tilt_is_read_in_radians_with_a_default_spread():
+    from holoscene.io import DEFAULT_TILT_SIGMA
+
+    doc = {"image_size": [640, 480], "people": [{"format": "coco17", "keypoints": _coco()}],
+           "camera_tilt": {"pitch": 0.26, "roll": -0.02}}
+    tilt = parse_detections(doc).camera_tilt
+    assert (tilt.pitch, tilt.roll) == (0.26, -0.02)
+    assert tilt.sigma == pytest.approx(np.radians(1.0)) and tilt.sigma == DEFAULT_TILT_SIGMA
+    doc["camera_tilt"]["sigma"] = 0.05
+    assert parse_detections(doc).camera_tilt.sigma == 0.05
+    del doc["camera_tilt"]
+    assert parse_detections(doc).camera_tilt is None

@@ -8,7 +8,11 @@
   least-squares plane (Cauchy loss, scale ``robust_scale_m``) through the objects' bottom
   centres and the body's soles, pulled toward a prior up direction: a standing body's
   ankle-to-shoulder direction, else a default pitch. With the new pitch and roll the boxes are
-  solved again (``rounds`` times).
+  solved again (``rounds`` times). The joint floor solve
+  (:func:`holoscene.scene.floor_solve.solve_on_floor`) then refines camera and boxes together.
+  A measured camera tilt (the detections' ``camera_tilt``) replaces the default pitch and roll
+  as the prior: the pitch is what limits this initialiser (the README's scene benchmark: with a
+  1-degree tilt 3D IoU 39.2 -> 44.5 %, camera height error 12.7 -> 7.4 cm on seeds 0-29).
 - Layout: a world-axis-aligned box enclosing the body and the objects with a margin, from the
   floor up to ``max(room_height_m, top of the tallest thing + margin)``.
 
@@ -350,7 +354,8 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
 def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                      body_vertices_cam: np.ndarray | None, body_keypoints_cam: np.ndarray | None,
                      sole_points_cam: np.ndarray | None, config: SceneInitConfig,
-                     outline: np.ndarray | None = None, body_root_up_cam: np.ndarray | None = None) -> SceneInit:
+                     outline: np.ndarray | None = None, body_root_up_cam: np.ndarray | None = None,
+                     measured_tilt: CameraPrior | None = None) -> SceneInit:
     """Objects, floor, camera pitch/roll and layout from 2D boxes, size priors and an optional body.
 
     Args:
@@ -362,16 +367,25 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             :func:`holoscene.scene.templates.stack_outlines`); None: the box corners.
         body_root_up_cam: (3,) the body's root-frame up (:func:`holoscene.body.model.root_up`):
             the pitch prior of a body that does not stand (its torso leans), or None.
+        measured_tilt: a measured camera pitch and roll with their spread (the detections'
+            ``camera_tilt``), or None. It replaces the default pitch and roll as the start and
+            joins the floor solve's camera priors; the first floor fits weigh its up direction by
+            ``default_up_weight`` scaled by how much sharper it is than the default.
     """
     boxes_2d = np.asarray(boxes_2d, dtype=np.float64).reshape(-1, 4)
     sizes = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
     default_up = up_prior(None, config)
     priors = [(default_up, config.default_up_weight)]
+    if measured_tilt is not None:
+        default_up = world_from_cam(measured_tilt.pitch, measured_tilt.roll).numpy().T @ np.array([0.0, 1.0, 0.0])
+        sharper = config.default_pitch_sigma / max(min(measured_tilt.pitch_sigma or 1.0, measured_tilt.roll_sigma or 1.0), 1e-4)
+        priors = [(default_up, config.default_up_weight * sharper)]
     body_up = None
     if body_keypoints_cam is not None:
         body_up = up_prior(body_keypoints_cam, config)
         priors.append((body_up, config.body_up_weight))
-    pitch, roll = pitch_roll_from_up(body_up if body_up is not None and not len(boxes_2d) else default_up)
+    start = default_up if measured_tilt is not None or body_up is None or len(boxes_2d) else body_up
+    pitch, roll = pitch_roll_from_up(start)
     floor_y = -1.5
     for _ in range(max(1, config.rounds)):
         centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config, outline)
@@ -388,7 +402,8 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
     if sole_points_cam is not None:
         foot = foot_point(sole_points_cam, body_up if body_up is not None else default_up)[0]
     if config.floor_solve and len(boxes_2d):
-        cam_priors = [CameraPrior(config.default_pitch, config.default_roll, config.default_pitch_sigma,
+        cam_priors = [measured_tilt if measured_tilt is not None else
+                      CameraPrior(config.default_pitch, config.default_roll, config.default_pitch_sigma,
                                   config.default_roll_sigma)]
         if body_up is not None:
             bp, br = pitch_roll_from_up(body_up)

@@ -383,4 +383,7 @@ def detections_to_json(detections: Detections) -> dict:
            "objects": [{"category": o.category, "bbox": list(o.bbox), "score": o.score} for o in detections.objects]}
     if detections.camera_given:
         doc["camera"] = {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy}
+    if detections.camera_tilt is not None:
+        t = detections.camera_tilt
+        doc["camera_tilt"] = {"pitch": t.pitch, "roll": t.roll, "sigma": t.sigma}
     return doc

@@ -86,6 +86,22 @@ def test_floor_and_camera_from_object_bottoms_robust_to_one_wrong_object():
     assert init_bad.floor_y == pytest.approx(FLOOR, abs=0.06)
 
 
+def test_a_measured_camera_tilt_pins_pitch_roll_and_with_them_the_floor():
+    from holoscene.scene.floor_solve import CameraPrior
+
+    _, boxes = _scene(SIZES, XZ, YAWS)
+    sizes = np.array(SIZES) * np.array([1.1, 0.9, 1.05])  # every prior a little off
+    cfg = replace(SceneInitConfig(), default_pitch=PITCH + 0.1, default_roll=0.0)
+    blind = initialise_scene(boxes, sizes, INTR, None, None, None, cfg)
+    # boxes alone: pitch 0.7 deg, roll 1.4 deg off, and the floor 12 cm
+    assert abs(blind.floor_y - FLOOR) > 0.10
+    tilt = CameraPrior(PITCH + math.radians(0.3), ROLL, math.radians(1.0), math.radians(1.0))
+    told = initialise_scene(boxes, sizes, INTR, None, None, None, cfg, measured_tilt=tilt)
+    assert abs(math.degrees(told.pitch - PITCH)) < 0.4  # the measurement (0.3 deg off), not the default
+    assert abs(math.degrees(told.roll - ROLL)) < 0.2
+    assert told.floor_y == pytest.approx(FLOOR, abs=0.04)  # 3 cm
+
+
 def test_layout_encloses_everything_from_the_floor_up():
     pts = np.array([[0.0, -1.0, -3.0], [2.0, 0.5, -6.0]])
     c, s = layout_around(pts, -1.4, SceneInitConfig())

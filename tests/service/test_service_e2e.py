@@ -123,6 +123,10 @@ def test_pipeline_validation_errors_name_the_field(server):
     r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(bad))})
     assert r.status_code == 422, r.text
     assert r.json()["error"]["field"].startswith("detections.people[0]")
+    bad = {**json.loads(EXAMPLE.read_text()), "camera_tilt": {"pitch": 15, "roll": 0}}  # degrees, not radians
+    r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(bad))})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "detections.camera_tilt.pitch", r.text
+    assert "radians" in r.json()["error"]["message"]
 
 
 def test_camera_field_reaches_the_real_validation(server):
