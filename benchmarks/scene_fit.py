@@ -18,9 +18,9 @@ time per stage (median seconds). The Stage I body fit is computed once
 per scene and shared by every row.
 
 ``--tilt-noise 1.0 2.0`` adds, per value s, the rows "initialisation, tilt +-s deg", "Stage I
-only, tilt +-s deg" and "full, tilt +-s deg": the same scenes with a measured camera tilt in the detections (``camera_tilt``:
-the true pitch and roll plus Gaussian noise of s degrees, seeded by the scene, given with
-``sigma`` = s), as a phone's gravity sensor would give it.
+only, tilt +-s deg" and "full, tilt +-s deg": the same scenes with a measured camera tilt in the
+detections (``camera_tilt``: the true pitch and roll plus Gaussian noise of s degrees, seeded by
+the scene, given with ``sigma`` = s), as a phone's gravity sensor would give it.
 
 Stage II is sensitive to float-level changes (a non-convex alternation whose active sets switch
 at thresholds), so one table is one draw. ``--draws N`` runs every row N times, draw k with
@@ -157,9 +157,10 @@ def tilt_rows(noise_deg: float) -> tuple[str, str, str]:
 def measured_tilt(scene, noise_deg: float) -> CameraTilt:
     """The scene's true pitch and roll plus Gaussian noise of ``noise_deg`` degrees (seeded by the
     scene's seed and the noise), with that spread as its sigma."""
-    rng = np.random.default_rng([scene.seed, int(round(noise_deg * 1000))])
+    rng = np.random.default_rng([scene.seed, round(noise_deg * 1000)])
     noise = np.radians(noise_deg) * rng.standard_normal(2)
-    return CameraTilt(float(scene.pitch + noise[0]), float(scene.roll + noise[1]), max(np.radians(noise_deg), 1e-4))
+    return CameraTilt(float(scene.pitch + noise[0]), float(scene.roll + noise[1]),
+                      max(float(np.radians(noise_deg)), 1e-4))
 
 
 def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,

@@ -378,8 +378,8 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
     priors = [(default_up, config.default_up_weight)]
     if measured_tilt is not None:
         default_up = world_from_cam(measured_tilt.pitch, measured_tilt.roll).numpy().T @ np.array([0.0, 1.0, 0.0])
-        sharper = config.default_pitch_sigma / max(min(measured_tilt.pitch_sigma or 1.0, measured_tilt.roll_sigma or 1.0), 1e-4)
-        priors = [(default_up, config.default_up_weight * sharper)]
+        sigma = min(s for s in (measured_tilt.pitch_sigma, measured_tilt.roll_sigma, 1.0) if s)
+        priors = [(default_up, config.default_up_weight * config.default_pitch_sigma / sigma)]
     body_up = None
     if body_keypoints_cam is not None:
         body_up = up_prior(body_keypoints_cam, config)
