@@ -122,8 +122,11 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
             image = Path(args.image).read_bytes()
         except OSError as exc:
             raise InputError("image", f"cannot read {args.image}: {exc.strerror}") from None
-    req = JobRequest(detections=detections, image=image,
-                     options={"check": not args.no_check, "stage2": not args.stage1_only})
+    options = {"check": not args.no_check, "stage2": not args.stage1_only}
+    if args.camera_tilt is not None:
+        pitch, roll, *sigma = args.camera_tilt
+        options["camera_tilt"] = {"pitch": pitch, "roll": roll, **({"sigma": sigma[0]} if sigma else {})}
+    req = JobRequest(detections=detections, image=image, options=options)
     validate_request(req)
     summary = run_job(req, Path(args.out), ProgressBar(), mesh_library=args.mesh_library,
                       body_model=_body_model(args) if args.smplx_model else None)
@@ -175,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", help="output directory (default: out)")
     p.add_argument("--no-check", action="store_true", help="skip the physics check (report.json)")
     p.add_argument("--stage1-only", action="store_true", help="skip the joint Stage II")
+    p.add_argument("--camera-tilt", type=float, nargs="+", metavar="RAD",
+                   help="measured camera PITCH ROLL [SIGMA] in radians (e.g. a phone's gravity sensor; "
+                        "sigma default 1 degree): the scene fit's camera prior")
     p.add_argument("--mesh-library", help="folder of <category>/*.obj|ply|glb meshes replacing the templates")
     p.add_argument("--smplx-model", metavar="FILE", help=_SMPLX_HELP)
     p.set_defaults(func=_cmd_reconstruct)

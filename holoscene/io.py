@@ -124,23 +124,25 @@ def _camera(raw: Any, width: int, height: int) -> Intrinsics:
     return Intrinsics(width=width, height=height, **values)
 
 
-def _camera_tilt(raw: Any) -> CameraTilt:
+def parse_camera_tilt(raw: Any, where: str = "camera_tilt") -> CameraTilt:
+    """Validate ``{"pitch": rad, "roll": rad, "sigma": rad}`` (sigma optional); ``where`` is the
+    JSON path named in errors."""
     if not isinstance(raw, dict):
-        raise InputError("camera_tilt", f"expected an object with pitch, roll (and sigma), got {type(raw).__name__}")
+        raise InputError(where, f"expected an object with pitch, roll (and sigma), got {type(raw).__name__}")
     unknown = sorted(set(raw) - {"pitch", "roll", "sigma"})
     if unknown:
-        raise InputError(f"camera_tilt.{unknown[0]}", "unknown key; expected pitch, roll, sigma (radians)")
+        raise InputError(f"{where}.{unknown[0]}", "unknown key; expected pitch, roll, sigma (radians)")
     values = {}
     for key in ("pitch", "roll"):
         if key not in raw:
-            raise InputError(f"camera_tilt.{key}", "is required when camera_tilt is given (radians)")
-        values[key] = _number(raw[key], f"camera_tilt.{key}")
+            raise InputError(f"{where}.{key}", f"is required when {where} is given (radians)")
+        values[key] = _number(raw[key], f"{where}.{key}")
         if abs(values[key]) > MAX_TILT:
-            raise InputError(f"camera_tilt.{key}", f"must be within +-{MAX_TILT:.3f} rad (80 degrees), "
-                                                   f"got {values[key]!r}: degrees given as radians?")
-    sigma = _number(raw.get("sigma", DEFAULT_TILT_SIGMA), "camera_tilt.sigma")
+            raise InputError(f"{where}.{key}", f"must be within +-{MAX_TILT:.3f} rad (80 degrees), "
+                                               f"got {values[key]!r}: degrees given as radians?")
+    sigma = _number(raw.get("sigma", DEFAULT_TILT_SIGMA), f"{where}.sigma")
     if not 1e-4 <= sigma <= 0.5:
-        raise InputError("camera_tilt.sigma", f"must be in [0.0001, 0.5] rad, got {sigma!r}")
+        raise InputError(f"{where}.sigma", f"must be in [0.0001, 0.5] rad, got {sigma!r}")
     return CameraTilt(values["pitch"], values["roll"], sigma)
 
 
@@ -231,7 +233,7 @@ def parse_detections(raw: Any, image_size: tuple[int, int] | None = None) -> Det
         raise InputError("image_size", "is required: [width, height] in pixels")
     camera_given = raw.get("camera") is not None
     intr = _camera(raw["camera"], width, height) if camera_given else Intrinsics.default_for_image(width, height)
-    tilt = _camera_tilt(raw["camera_tilt"]) if raw.get("camera_tilt") is not None else None
+    tilt = parse_camera_tilt(raw["camera_tilt"]) if raw.get("camera_tilt") is not None else None
     people_raw = raw.get("people")
     if people_raw is None:
         people_raw = []

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from holoscene.errors import InputError, ModelUnavailableError
-from holoscene.io import Detections, parse_detections
+from holoscene.io import Detections, parse_camera_tilt, parse_detections
 
 if TYPE_CHECKING:
     from holoscene.body.model import BodyModel
@@ -48,10 +48,13 @@ class ReconstructOptions:
     Attributes:
         check: run the physics check (``physics_check``) and write ``report.json``.
         stage2: run the joint Stage II after Stage I (False: the paper's "w/o joint" row).
+        camera_tilt: a measured camera tilt ``{"pitch", "roll"[, "sigma"]}`` (radians, see
+            :mod:`holoscene.io`) for a request whose detections do not carry one (a photo alone).
     """
 
     check: bool = True
     stage2: bool = True
+    camera_tilt: dict | None = None
 
     @classmethod
     def from_dict(cls, raw: Any) -> ReconstructOptions:
@@ -64,12 +67,15 @@ class ReconstructOptions:
         if unknown:
             raise InputError(f"options.{unknown[0]}", f"unknown option; known options: {sorted(known)}")
         values = {}
-        for name in known:
+        for name in ("check", "stage2"):
             value = raw.get(name, getattr(cls, name))
             if not isinstance(value, bool):
                 raise InputError(f"options.{name}", f"expected true or false, got {value!r}")
             values[name] = value
-        return cls(**values)
+        tilt = raw.get("camera_tilt")
+        if tilt is not None:
+            parse_camera_tilt(tilt, "options.camera_tilt")
+        return cls(**values, camera_tilt=tilt)
 
 
 def warm() -> None:
@@ -86,13 +92,23 @@ def _image_size_from_bytes(image: bytes) -> tuple[int, int]:
     return image_size(image)
 
 
+def _with_tilt(doc: dict, options: ReconstructOptions) -> dict:
+    """The detections document with ``options.camera_tilt`` put in (it may be given once)."""
+    if options.camera_tilt is None:
+        return doc
+    if doc.get("camera_tilt") is not None:
+        raise InputError("options.camera_tilt", "the detections carry a camera_tilt already")
+    return {**doc, "camera_tilt": options.camera_tilt}
+
+
 def resolve_detections(req: JobRequest) -> Detections:
     """Parse the request's detections, or run the built-in detectors on its image."""
     if req.detections is None and req.image is None:
         raise InputError("detections", "send detections, an image, or both")
+    options = ReconstructOptions.from_dict(req.options)
     if req.detections is not None:
         size = _image_size_from_bytes(req.image) if req.image is not None else None
-        return parse_detections(req.detections, image_size=size)
+        return parse_detections(_with_tilt(req.detections, options), image_size=size)
     try:
         from holoscene import detect
     except ImportError as exc:  # the detectors are an optional part
@@ -102,17 +118,17 @@ def resolve_detections(req: JobRequest) -> Detections:
     if not found.get("people") and not found.get("objects"):
         raise InputError("image", "the built-in detectors found no person and no furniture in the image; "
                                   "send detections instead")
-    return parse_detections(found)
+    return parse_detections(_with_tilt(found, options))
 
 
 def validate_request(req: JobRequest) -> None:
     """Fast checks done before a job is queued (raises InputError / ModelUnavailableError)."""
-    ReconstructOptions.from_dict(req.options)
+    options = ReconstructOptions.from_dict(req.options)
     if req.detections is None and req.image is None:
         raise InputError("detections", "send detections, an image, or both")
     if req.detections is not None:
         size = _image_size_from_bytes(req.image) if req.image is not None else None
-        parse_detections(req.detections, image_size=size)
+        parse_detections(_with_tilt(req.detections, options), image_size=size)
     else:
         _image_size_from_bytes(req.image)
         try:

@@ -123,7 +123,8 @@ async def submit(
         description='intrinsics as JSON text {"fx", "fy", "cx", "cy"} (pixels), e.g. for '
                     "OpenPose JSON; default f = image diagonal")] = None,
     options: Annotated[str | None, Form(
-        description='options as JSON text, e.g. {"stage2": true}')] = None,
+        description='options as JSON text, e.g. {"stage2": true} or {"camera_tilt": {"pitch": 0.26, '
+                    '"roll": 0.0}} (a measured camera tilt, radians)')] = None,
     wait: Annotated[float, Query(
         ge=0, description="seconds to wait for the result before answering 202")] = 0,
 ) -> JSONResponse:

@@ -127,6 +127,9 @@ def test_pipeline_validation_errors_name_the_field(server):
     r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(bad))})
     assert r.status_code == 422 and r.json()["error"]["field"] == "detections.camera_tilt.pitch", r.text
     assert "radians" in r.json()["error"]["message"]
+    r = httpx.post(server.url + API, files={"detections": ("d.json", EXAMPLE.read_bytes())},
+                   data={"options": '{"camera_tilt": {"pitch": 0.2}}'})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "options.camera_tilt.roll", r.text
 
 
 def test_camera_field_reaches_the_real_validation(server):

@@ -1,0 +1,51 @@
+"""Request options: the measured camera tilt reaches the detections once, and bad values name
+their field (the CLI and the service share these checks)."""
+
+import json
+
+import pytest
+
+from holoscene.cli import main
+from holoscene.errors import InputError
+from holoscene.pipeline import JobRequest, ReconstructOptions, resolve_detections, validate_request
+
+DOC = {"image_size": [640, 480], "people": [{"format": "coco17",
+                                            "keypoints": [[100.0 + i, 50.0 + 10 * i, 0.9] for i in range(17)]}]}
+TILT = {"pitch": 0.26, "roll": -0.02}
+
+
+def test_options_tilt_goes_into_the_detections():
+    det = resolve_detections(JobRequest(detections=DOC, image=None, options={"camera_tilt": TILT}))
+    assert (det.camera_tilt.pitch, det.camera_tilt.roll) == (0.26, -0.02)
+    assert resolve_detections(JobRequest(detections=DOC, image=None, options={})).camera_tilt is None
+    assert DOC.get("camera_tilt") is None  # the caller's document is not changed
+
+
+def test_a_tilt_given_twice_or_wrong_names_the_option():
+    twice = JobRequest(detections={**DOC, "camera_tilt": TILT}, image=None, options={"camera_tilt": TILT})
+    with pytest.raises(InputError) as info:
+        validate_request(twice)
+    assert info.value.field == "options.camera_tilt"
+    for bad, field in (({"pitch": 15, "roll": 0}, "options.camera_tilt.pitch"),
+                       ({"pitch": 0.2}, "options.camera_tilt.roll"),
+                       ([0.2, 0.0], "options.camera_tilt")):
+        with pytest.raises(InputError) as info:
+            ReconstructOptions.from_dict({"camera_tilt": bad})
+        assert info.value.field == field
+
+
+def test_cli_camera_tilt_flag_is_checked_before_any_fit(tmp_path, capsys):
+    path = tmp_path / "d.json"
+    path.write_text(json.dumps(DOC))
+    code = main(["reconstruct", "--detections", str(path), "--camera-tilt", "15", "0", "--out", str(tmp_path / "o")])
+    assert code == 2
+    assert "options.camera_tilt.pitch" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_options_tilt_reaches_the_detections_of_a_photo_alone(monkeypatch):
+    from holoscene import detect
+
+    monkeypatch.setattr(detect, "load_image", lambda data: data)
+    monkeypatch.setattr(detect, "detections_from_image", lambda image: dict(DOC))
+    det = resolve_detections(JobRequest(detections=None, image=b"photo", options={"camera_tilt": TILT}))
+    assert det.camera_tilt.pitch == 0.26 and det.camera_tilt.sigma == pytest.approx(0.017453, abs=1e-6)
