@@ -124,6 +124,9 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
             raise InputError("image", f"cannot read {args.image}: {exc.strerror}") from None
     options = {"check": not args.no_check, "stage2": not args.stage1_only}
     if args.camera_tilt is not None:
+        if len(args.camera_tilt) not in (2, 3):
+            raise InputError("--camera-tilt", f"expected PITCH ROLL [SIGMA] (radians), got {len(args.camera_tilt)} "
+                                              "number(s)")
         pitch, roll, *sigma = args.camera_tilt
         options["camera_tilt"] = {"pitch": pitch, "roll": roll, **({"sigma": sigma[0]} if sigma else {})}
     req = JobRequest(detections=detections, image=image, options=options)

@@ -40,6 +40,8 @@ def test_cli_camera_tilt_flag_is_checked_before_any_fit(tmp_path, capsys):
     code = main(["reconstruct", "--detections", str(path), "--camera-tilt", "15", "0", "--out", str(tmp_path / "o")])
     assert code == 2
     assert "options.camera_tilt.pitch" in capsys.readouterr().err and not (tmp_path / "o").exists()
+    code = main(["reconstruct", "--detections", str(path), "--camera-tilt", "0.2", "--out", str(tmp_path / "o")])
+    assert code == 2 and "PITCH ROLL [SIGMA]" in capsys.readouterr().err
 
 
 def test_options_tilt_reaches_the_detections_of_a_photo_alone(monkeypatch):
