@@ -257,8 +257,12 @@ def up_prior(keypoints_cam: np.ndarray | None, config: SceneInitConfig) -> np.nd
         else:  # sitting or crouching: the torso is close to upright
             axis = shoulders - (kp[11] + kp[12]) / 2
         return axis / np.linalg.norm(axis)
-    rot = world_from_cam(config.default_pitch, config.default_roll).numpy()
-    return rot.T @ np.array([0.0, 1.0, 0.0])
+    return up_from_pitch_roll(config.default_pitch, config.default_roll)
+
+
+def up_from_pitch_roll(pitch: float, roll: float) -> np.ndarray:
+    """(3,) world up in the camera frame of a camera at ``pitch``, ``roll`` (radians)."""
+    return world_from_cam(pitch, roll).numpy().T @ np.array([0.0, 1.0, 0.0])
 
 
 def foot_point(sole_points_cam: np.ndarray, up_cam: np.ndarray, lowest: int = 20) -> np.ndarray:
@@ -374,12 +378,14 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
     """
     boxes_2d = np.asarray(boxes_2d, dtype=np.float64).reshape(-1, 4)
     sizes = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
-    default_up = up_prior(None, config)
-    priors = [(default_up, config.default_up_weight)]
-    if measured_tilt is not None:
-        default_up = world_from_cam(measured_tilt.pitch, measured_tilt.roll).numpy().T @ np.array([0.0, 1.0, 0.0])
-        sigma = min(s for s in (measured_tilt.pitch_sigma, measured_tilt.roll_sigma, 1.0) if s)
-        priors = [(default_up, config.default_up_weight * config.default_pitch_sigma / sigma)]
+    camera = measured_tilt or CameraPrior(config.default_pitch, config.default_roll, config.default_pitch_sigma,
+                                          config.default_roll_sigma)
+    default_up = up_from_pitch_roll(camera.pitch, camera.roll)
+    weight = config.default_up_weight
+    if measured_tilt is not None:  # weighed by how much sharper it is than the default
+        sigma = min(s for s in (camera.pitch_sigma, camera.roll_sigma, 1.0) if s)
+        weight = config.default_up_weight * config.default_pitch_sigma / sigma
+    priors = [(default_up, weight)]
     body_up = None
     if body_keypoints_cam is not None:
         body_up = up_prior(body_keypoints_cam, config)
@@ -402,9 +408,7 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
     if sole_points_cam is not None:
         foot = foot_point(sole_points_cam, body_up if body_up is not None else default_up)[0]
     if config.floor_solve and len(boxes_2d):
-        cam_priors = [measured_tilt if measured_tilt is not None else
-                      CameraPrior(config.default_pitch, config.default_roll, config.default_pitch_sigma,
-                                  config.default_roll_sigma)]
+        cam_priors = [camera]
         if body_up is not None:
             bp, br = pitch_roll_from_up(body_up)
             if is_standing(body_keypoints_cam, config.standing_straightness):
