@@ -3,7 +3,7 @@
 # 127.0.0.1, wait for /readyz, submit one job, check its result and report, remove the container.
 # Prints the build time, the image size and the job's timings.
 #
-# Follows NOTES.md section 9 (no Docker engine, no registry): a base image made with
+# Follows docs/container.md (no Docker engine, no registry): a base image made with
 # debootstrap, vfs storage, runc, --network host, the CA bundle and pip's find-links directory
 # (the CPU torch wheel) mounted into the build. Needs root and: apt-get install podman runc
 # debootstrap.

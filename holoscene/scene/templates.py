@@ -70,8 +70,9 @@ class Template:
 #: 600 (one per ~30 cm^2 of a chair) missed a seat's front edge through the calves. On the 30
 #: benchmark scenes (``benchmarks/scene_fit.py --scenes 30 --jobs 1``) 2400 ends 76.7 % of them
 #: under 2 cm of penetration against 70.0 % (PJE 200 -> 200 mm, 3D IoU 34.2 -> 34.0 %); on a
-#: second set of Stage I bodies (an older body fit) 90 % against 73-77 % (session 5, before the
-#: winding-number penetration metric and the seated feet of 2026-12-16). The count is cheap:
+#: second set of Stage I bodies (an older body fit) 90 % against 73-77 % (measured on 2026-12-16
+#: before the winding-number penetration metric and the seated synthetic feet of that day, see
+#: docs/experiments.md). The count is cheap:
 #: object_in_body prunes the points far from the body before its distance matrix.
 SURFACE_SAMPLES = 2400
 
