@@ -1,14 +1,14 @@
-"""The ``holoscene`` command line: ``warmup``, ``fit-body``, ``reconstruct``, ``serve``."""
+"""The ``holoscene`` command line: ``warmup``, ``detect``, ``fit-body``, ``reconstruct``, ``serve``."""
 
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from holoscene.console import ProgressBar, configure_logging
 
 
 def _cmd_warmup(args: argparse.Namespace) -> int:
@@ -34,23 +34,6 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     out.write_text(json.dumps(doc))
     print(f"{len(doc['people'])} people, {len(doc['objects'])} objects -> {out}")
     return 0
-
-
-class ProgressBar:
-    """A one-line text progress bar on stderr for the library's ``progress(stage, fraction)``."""
-
-    def __init__(self, width: int = 30) -> None:
-        self.width = width
-        self.t0 = time.perf_counter()
-
-    def __call__(self, stage: str, fraction: float) -> None:
-        done = int(self.width * max(0.0, min(1.0, fraction)))
-        bar = "#" * done + "-" * (self.width - done)
-        elapsed = time.perf_counter() - self.t0
-        sys.stderr.write(f"\r[{bar}] {100 * fraction:5.1f}% {elapsed:6.1f}s {stage[:40]:<40}")
-        if fraction >= 1.0:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
 
 
 _SMPLX_HELP = ("an SMPL-X .npz model file of your own (licence: smpl-x.is.tue.mpg.de; "
@@ -145,18 +128,29 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     elif summary["plausible"] is None:
         print(f"physics check failed: {(out / 'report_error.txt').read_text().strip()}")
     else:
-        report = json.loads((out / "report.json").read_text())
-        print(f"physics check: {'plausible' if report['plausible'] else 'implausible'} "
-              f"(max penetration {report['max_penetration_mm']:.1f} mm)")
+        print(check_summary(json.loads((out / "report.json").read_text())))
     print(f"wrote {', '.join(summary['files'])} in {out}")
     return 0
+
+
+def check_summary(report: dict) -> str:
+    """The CLI's line for a physics report (report.json's ``plausible``, ``reasons``,
+    ``max_penetration_mm``): an implausible scene is named by the first of its reasons."""
+    depth = f"max penetration {report['max_penetration_mm']:.1f} mm"
+    if report["plausible"]:
+        return f"physics check: plausible ({depth})"
+    reasons = report.get("reasons") or []
+    first = reasons[0] if reasons else "no reason given"
+    more = f"; {len(reasons) - 1} more reason(s) in report.json" if len(reasons) > 1 else ""
+    return f"physics check: implausible: {first} ({depth}{more})"
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="holoscene", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("warmup", help="build the body-model cache once (about a minute the first time)")
+    p = sub.add_parser("warmup", help="build the caches: the Anny body model and the template distance "
+                                      "grids (minutes the first time, seconds afterwards)")
     p.set_defaults(func=_cmd_warmup)
     p = sub.add_parser("detect", help="built-in 2D detectors: an image -> a detections JSON file")
     p.add_argument("--image", required=True, help="JPEG/PNG/WebP/... photo")
@@ -193,8 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
+    configure_logging(args.verbose)
     from holoscene.errors import HolosceneError
 
     try:

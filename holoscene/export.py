@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -65,10 +65,15 @@ def body_result_to_dict(result: BodyFitResult, model_name: str) -> dict:
 
 
 def write_json_atomic(path: str | Path, data: dict) -> None:
-    """Write JSON to ``path`` atomically (temporary file in the same directory, then rename)."""
+    """Write JSON to ``path`` atomically (temporary file in the same directory, then rename).
+
+    The file gets the mode any new file gets (0666 less the umask, 0644 usually), as
+    ``Path.write_text`` gives it; ``tempfile.mkstemp`` would make it 0600.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(data, f, indent=1, allow_nan=False)

@@ -97,6 +97,9 @@ def test_cli_fit_body_writes_the_result_contract(tmp_path):
     assert person["keypoints2d"]["names"] == names and person["mean_keypoint_error_px"] < 5
     assert (out / "bodies.glb").stat().st_size > 100_000
     assert "100.0%" in proc.stderr  # the progress bar ran to the end
+    plain = tmp_path / "plain.json"  # the mode reconstruct's result.json gets (write_text)
+    plain.write_text("{}")
+    assert (out / "result.json").stat().st_mode & 0o777 == plain.stat().st_mode & 0o777
 
 
 def test_cli_reports_bad_input_without_a_traceback(tmp_path):
