@@ -224,7 +224,7 @@ def judge(pairs: list[PairReport], support: list[SupportReport],
     for o in objects:
         if not o.stable:
             reasons.append(f"{o.name} is unstable: tilt {o.tilt_deg:.1f} deg, "
-                           f"drop {o.drop_mm:.1f} mm, moved {o.displacement_mm:.0f} mm in "
+                           f"{_vertical(o.drop_mm, 'drop', 'rise', '.1f')}, moved {o.displacement_mm:.0f} mm in "
                            f"{config.object_sim_s:g} s")
     reasons += [f"simulation warning: {w}" for w in warnings]
     body_ok = all(s.supported for s in support)
@@ -241,5 +241,10 @@ def _unsupported_reason(s: SupportReport, config: CheckConfig) -> str:
                 f"{s.lowest_point_above_floor_mm:.0f} mm above the floor, no contact below it")
     if not s.com_inside_support_polygon:
         return f"{s.body}: centre of mass {-s.com_margin_mm:.0f} mm outside its support polygon"
-    return (f"{s.body} falls: centre of mass drops {s.sim_com_drop_mm:.0f} mm, tilts "
-            f"{s.sim_tilt_deg:.1f} deg in {config.body_sim_s:g} s")
+    return (f"{s.body} falls: centre of mass {_vertical(s.sim_com_drop_mm, 'drops', 'rises', '.0f')}, "
+            f"tilts {s.sim_tilt_deg:.1f} deg in {config.body_sim_s:g} s")
+
+
+def _vertical(drop_mm: float, down: str, up: str, fmt: str) -> str:
+    """A vertical motion in words: "drops 12 mm", or "rises 12 mm" for a negative drop."""
+    return f"{down if drop_mm >= 0 else up} {abs(drop_mm):{fmt}} mm"

@@ -144,3 +144,19 @@ def test_two_people_are_checked_separately_and_against_each_other(config, anny_l
     assert hands.max_depth_mm == pytest.approx(30.0, abs=3.0)  # fingertips 3 cm into each other
     assert {c.part for c in report.part_contacts if c.other in ("body", "body:2")} == {
         "hand.L", "hand.R"}
+
+
+def test_a_negative_drop_is_worded_as_a_rise():
+    from physics_check.check import judge
+    from physics_check.config import CheckConfig
+    from physics_check.report import ObjectStability, SupportReport
+
+    body = SupportReport(body="body", mass_kg=70.0, lowest_point_above_floor_mm=1.0, com=[0.0, 0.9, 0.0],
+                         support_points=6, support_polygon_area_m2=0.05, com_inside_support_polygon=True,
+                         com_margin_mm=30.0, supporters=["floor"], sim_com_drop_mm=-61.4, sim_tilt_deg=12.5,
+                         supported=False)
+    chair = ObjectStability(name="object:0_chair", mass_kg=5.0, displacement_mm=140.0, drop_mm=-8.25,
+                            tilt_deg=2.0, stable=False)
+    report = judge([], [body], [chair], [], CheckConfig(), 0.0)
+    assert report.reasons == ["body falls: centre of mass rises 61 mm, tilts 12.5 deg in 0.5 s",
+                              "object:0_chair is unstable: tilt 2.0 deg, rise 8.2 mm, moved 140 mm in 1 s"]
