@@ -12,14 +12,18 @@ from holoscene.console import ProgressBar, configure_logging
 
 
 def _cmd_warmup(args: argparse.Namespace) -> int:
-    from holoscene.body.anny_model import warm_cache
+    from holoscene.warmup import ANNY, missing_grids, warm_caches
 
-    seconds = warm_cache()
-    print(f"Anny body model ready ({seconds:.1f} s)")
-    from holoscene.scene.sdf import warm_grids
+    missing = len(missing_grids()[0])
+    built = iter(range(1, missing + 1))
 
-    count, seconds = warm_grids()
-    print(f"{count} template SDF grids ready ({seconds:.1f} s)")
+    def show(done) -> None:
+        what = "Anny body model" if done.name == ANNY else f"template grid {next(built)}/{missing} {done.name}"
+        print(f"  {what} ready ({done.seconds:.1f} s)", flush=True)
+
+    result = warm_caches(on_done=show)
+    print(f"Anny body model and {result.grids} template distance grids ready ({result.grids_built} grids built "
+          f"in {result.processes or 1} process(es), {result.seconds:.1f} s)")
     return 0
 
 

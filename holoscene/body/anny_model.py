@@ -158,8 +158,8 @@ def _load_anny(topology: str):
 
 
 def warm_cache() -> float:
-    """Build (first run: about a minute, writes ~790 MB under ``ANNY_CACHE_DIR``) or load the
-    Anny model. Returns the seconds it took."""
+    """Build (first run: about 4 minutes, nearly all on one core; writes ~790 MB under
+    ``ANNY_CACHE_DIR``) or load (seconds) the Anny model. Returns the seconds it took."""
     t0 = time.perf_counter()
     get_anny_body()
     return time.perf_counter() - t0

@@ -107,11 +107,18 @@ def _key(template: Template, resolution: int, padding: float) -> str:
     return h.hexdigest()[:20]
 
 
+def grid_path(template: Template, resolution: int = DEFAULT_RESOLUTION,
+              padding: float = DEFAULT_PADDING, directory: Path | None = None) -> Path:
+    """Where the template's grid is cached: ``<directory or cache_dir()>/sdf/<name>-<key>.npy``."""
+    name = f"{template.name.replace('/', '__')}-{_key(template, resolution, padding)}.npy"
+    return (directory or cache_dir()) / "sdf" / name
+
+
 def load_or_build(template: Template, resolution: int = DEFAULT_RESOLUTION,
                   padding: float = DEFAULT_PADDING, directory: Path | None = None) -> SdfGrid:
     """The template's grid from the disk cache, building and saving it on a miss."""
-    directory = (directory or cache_dir()) / "sdf"
-    path = directory / f"{template.name.replace('/', '__')}-{_key(template, resolution, padding)}.npy"
+    path = grid_path(template, resolution, padding, directory)
+    directory = path.parent
     if path.exists():
         try:
             return SdfGrid(template.name, np.load(path), 0.5 + padding)
@@ -205,7 +212,9 @@ def signed_distance_to_boxes(points: torch.Tensor, grids: torch.Tensor, half_ext
 
 
 def warm_grids(resolution: int = DEFAULT_RESOLUTION) -> tuple[int, float]:
-    """Build (or load) the grid of every built-in template; returns (count, seconds)."""
+    """Build (or load) the grid of every built-in template, one after the other, in this process;
+    returns (count, seconds). ``holoscene warmup`` builds them in parallel processes instead
+    (:func:`holoscene.warmup.warm_caches`)."""
     from holoscene.scene.templates import all_builtin_templates
 
     start = time.perf_counter()
