@@ -86,11 +86,17 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from service.app import create_app
+    from service.jobs import DataDirInUse, lock_data_dir
     from service.settings import get_settings
 
     given = {"host": args.host, "port": args.port, "workers": args.workers}
     settings = get_settings().model_copy(update={k: v for k, v in given.items() if v is not None})
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port)
+    try:  # before uvicorn: its failed start-up would print the lifespan's traceback
+        lock = lock_data_dir(settings.data_dir)
+    except DataDirInUse as exc:
+        print(f"DataDirInUse: {exc}", file=sys.stderr)
+        return 1
+    uvicorn.run(create_app(settings, data_dir_lock=lock), host=settings.host, port=settings.port)
     return 0
 
 

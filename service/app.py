@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import IO
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
@@ -16,7 +17,7 @@ from fastapi.staticfiles import StaticFiles
 
 from service.errors import install_error_handlers
 from service.jobs import JobService
-from service.routes import health, plausibility, reconstructions, viewer
+from service.routes import docs, health, plausibility, reconstructions, viewer
 from service.routes.viewer import STATIC_DIR
 from service.settings import Settings, get_settings
 from service.uploads import BodySizeLimit
@@ -32,13 +33,14 @@ until `status` is `done` or `failed`. Errors always have the body
 """
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the app. Without ``settings`` they come from the environment (``get_settings``)."""
+def create_app(settings: Settings | None = None, data_dir_lock: IO[str] | None = None) -> FastAPI:
+    """Build the app. Without ``settings`` they come from the environment (``get_settings``);
+    ``data_dir_lock``: the data folder's lock if the caller holds it (``service.jobs.lock_data_dir``)."""
     settings = settings or get_settings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        service = JobService(settings)
+        service = JobService(settings, data_dir_lock)
         service.start()
         app.state.jobs = service
         log.info("holoscene service: %d workers, data in %s", settings.workers, settings.data_dir)
@@ -49,8 +51,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     from holoscene import __version__
 
-    # No /docs or /redoc: FastAPI's pages load Swagger UI / ReDoc from a CDN, and this service
-    # makes no third-party requests; the schema is at /openapi.json for any OpenAPI viewer.
+    # FastAPI's own /docs and /redoc load Swagger UI / ReDoc from a CDN, and this service makes
+    # no third-party requests: /docs is served from our own copy (service.routes.docs).
     app = FastAPI(title="holoscene", version=__version__, description=DESCRIPTION,
                   lifespan=lifespan, docs_url=None, redoc_url=None)
     app.state.settings = settings
@@ -59,6 +61,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(viewer.router)
     app.include_router(plausibility.router)
     app.include_router(health.router)
+    app.include_router(docs.router)
     app.mount("/static/vendor", StaticFiles(directory=settings.vendor_dir, check_dir=False),
               name="vendor")
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")

@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 from starlette.concurrency import run_in_threadpool
 
@@ -36,12 +37,15 @@ class DataDirInUse(RuntimeError):
     """Another server process already serves this data directory."""
 
 
-def _lock_data_dir(data_dir: Path):
-    """Hold an exclusive lock on ``data_dir`` for the life of the server.
+def lock_data_dir(data_dir: Path) -> IO[str]:
+    """Take an exclusive lock on ``data_dir``, held while the returned handle stays open.
 
     Restart recovery re-queues every job left ``running``, which is only right if no other
     server is running them: so one data directory, one server process (uvicorn ``--workers``
     must stay 1; the job workers are this service's own processes).
+
+    Raises:
+        DataDirInUse: another process holds the lock.
     """
     data_dir.mkdir(parents=True, exist_ok=True)
     handle = open(data_dir / "server.lock", "a+")  # noqa: SIM115 - held until stop()
@@ -57,9 +61,11 @@ def _lock_data_dir(data_dir: Path):
 class JobService:
     """The store, the worker pool and the validation function, behind a few operations."""
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, data_dir_lock: IO[str] | None = None) -> None:
+        """``data_dir_lock``: the lock of :func:`lock_data_dir` if the caller took it already
+        (``holoscene serve`` does, to refuse a second server before uvicorn starts)."""
         self.settings = settings
-        self._lock = _lock_data_dir(settings.data_dir)
+        self._lock = data_dir_lock or lock_data_dir(settings.data_dir)
         self.store = JobStore(settings.db_path, settings.jobs_dir)
         # A plausibility check answers one waiting request: after a restart nobody waits.
         self.store.purge_kind("plausibility")

@@ -7,6 +7,7 @@ and pass it to :func:`service.app.create_app`.
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -14,8 +15,16 @@ from typing import Literal
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-#: Where the set-up step unpacks three.js (``scripts/fetch_three.sh``); not committed.
+#: Where the set-up step unpacks three.js and Swagger UI (``scripts/fetch_three.sh``,
+#: ``scripts/fetch_swagger_ui.sh``); not committed.
 DEFAULT_VENDOR_DIR = Path(__file__).resolve().parent / "static" / "vendor"
+
+
+def default_data_dir() -> Path:
+    """The user's data folder for the service: ``$XDG_DATA_HOME/holoscene/service``, by default
+    ``~/.local/share/holoscene/service`` (never inside the checkout)."""
+    base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
+    return Path(base) / "holoscene" / "service"
 
 
 class Settings(BaseSettings):
@@ -25,7 +34,8 @@ class Settings(BaseSettings):
 
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
-    data_dir: Path = Field(default=Path("var/service"), description="SQLite store and job files")
+    data_dir: Path = Field(default_factory=default_data_dir,
+                           description="SQLite store and job files (one server per folder)")
 
     workers: int = Field(default=2, ge=1, le=64, description="worker processes (CPU-bound jobs)")
     threads_per_worker: int = Field(default=1, ge=1, le=64, description="torch/BLAS threads")

@@ -6,23 +6,19 @@ say it is, and a file name never reaches the file system.
 
 from __future__ import annotations
 
-import io
 import json
-import warnings
 from typing import Any
 
 from fastapi import UploadFile
-from PIL import Image
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from holoscene.detect.image import ImageInputError, probe_image
 from service.errors import ApiError
 
-#: Image types accepted, by their leading bytes.
-_MAGIC = (
-    (b"\x89PNG\r\n\x1a\n", "PNG"),
-    (b"\xff\xd8\xff", "JPEG"),
-)
+#: The service's error code for each reason an image is refused (holoscene.detect.image).
+IMAGE_ERROR_CODES = {"empty": "empty_upload", "unsupported": "unsupported_image",
+                     "unreadable": "unreadable_image", "too_large": "image_too_large"}
 
 
 class BodyTooLarge(StarletteHTTPException):
@@ -72,38 +68,27 @@ async def _send_413(send: Send, limit: int) -> None:
 
 
 async def read_upload(upload: UploadFile, field: str, limit: int) -> bytes:
-    """All bytes of one uploaded file, or a 413 naming ``field`` past ``limit`` bytes."""
+    """All bytes of one uploaded file: ApiError 413 naming ``field`` past ``limit`` bytes, 422
+    ``empty_upload`` for a file of 0 bytes."""
     data = await upload.read(limit + 1)
     if len(data) > limit:
         raise ApiError(413, "too_large", f"larger than the limit of {limit} bytes", field)
+    if not data:
+        raise ApiError(422, "empty_upload", "is empty (0 bytes)", field)
     return data
 
 
 def sniff_image(data: bytes, max_pixels: int, field: str = "image") -> tuple[str, int, int]:
-    """Check that ``data`` is a PNG or JPEG of at most ``max_pixels``; returns (format, w, h).
+    """Check ``data`` as the CLI does (:func:`holoscene.detect.image.probe_image`: JPEG, PNG,
+    WebP, BMP, TIFF or GIF, at most ``max_pixels`` and 20,000 px a side); (format, w, h).
 
     Only the header is decoded, so a decompression bomb is refused before it is expanded.
-    Raises ApiError 422 naming ``field``.
+    Raises ApiError 422 naming ``field``, its code from :data:`IMAGE_ERROR_CODES`.
     """
-    kind = next((name for magic, name in _MAGIC if data.startswith(magic)), None)
-    if kind is None:
-        raise ApiError(422, "unsupported_image", "not a PNG or JPEG file (by its content)", field)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            with Image.open(io.BytesIO(data)) as img:
-                width, height = img.size
-                found = img.format
-    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
-        raise ApiError(422, "image_too_large", "the image has too many pixels", field) from None
-    except (OSError, SyntaxError, ValueError) as exc:
-        raise ApiError(422, "unreadable_image", f"cannot read the image: {exc}", field) from None
-    if found != kind:
-        raise ApiError(422, "unsupported_image", f"content is {found}, header says {kind}", field)
-    if width <= 0 or height <= 0 or width * height > max_pixels:
-        raise ApiError(422, "image_too_large",
-                       f"{width} x {height} pixels is more than the limit of {max_pixels}", field)
-    return kind, width, height
+        return probe_image(data, max_pixels)
+    except ImageInputError as exc:
+        raise ApiError(422, IMAGE_ERROR_CODES[exc.reason], exc.message, field) from None
 
 
 def parse_json_object(data: bytes | str, field: str) -> dict[str, Any]:

@@ -5,9 +5,12 @@ transparent colour), RGB, RGBA, CMYK, 16-bit grey and 16-bit RGB PNG, and JPEGs 
 orientation tag asks for a rotation or a flip (the pixels are turned upright, as a viewer shows
 them). Transparent pixels are composited over white. Multi-frame files give their first frame.
 
-Every failure is an :class:`~holoscene.errors.InputError` on the field ``image``: a file that is
-not one of the accepted formats, a truncated or corrupt file, and a picture whose decoded size
-exceeds ``max_pixels`` (checked from the header, before decoding: decompression bombs).
+Every failure is an :class:`ImageInputError` (an :class:`~holoscene.errors.InputError` on the
+field ``image``) whose ``reason`` says which: ``empty`` (0 bytes), ``unsupported`` (not one of
+the accepted formats), ``unreadable`` (a truncated or corrupt file) and ``too_large`` (a picture
+whose decoded size exceeds ``max_pixels``, checked from the header before decoding:
+decompression bombs). The CLI and the service read images through this module alone, so they
+accept the same files with the same limits.
 """
 
 from __future__ import annotations
@@ -27,17 +30,47 @@ MAX_PIXELS = 40_000_000
 MAX_SIDE = 20_000
 FORMATS = ("JPEG", "PNG", "WEBP", "BMP", "TIFF", "GIF")  # JPEG includes MPO (multi-picture phone JPEGs)
 FIELD = "image"
+REASONS = ("empty", "unsupported", "unreadable", "too_large")
+
+
+class ImageInputError(InputError):
+    """An unusable image (field ``image``); ``reason`` is one of :data:`REASONS`."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        if reason not in REASONS:
+            raise ValueError(f"reason must be one of {REASONS}, got {reason!r}")
+        super().__init__(FIELD, message)
+        self.reason = reason
+
+
+#: Leading bytes of the accepted formats, to tell a corrupt file from a file of another kind.
+_MAGIC = ((b"\x89PNG\r\n\x1a\n", "PNG"), (b"\xff\xd8\xff", "JPEG"), (b"GIF8", "GIF"), (b"BM", "BMP"),
+          (b"II*\x00", "TIFF"), (b"MM\x00*", "TIFF"))
+
+
+def _claimed_format(data: bytes | str | Path) -> str | None:
+    """The accepted format whose signature the data start with (WebP: RIFF....WEBP), else None."""
+    if isinstance(data, (str, Path)):
+        with open(data, "rb") as f:
+            head = f.read(16)
+    else:
+        head = bytes(data[:16])
+    if head[:4] == b"RIFF" and head[8:12] == b"WEBP":
+        return "WEBP"
+    return next((name for magic, name in _MAGIC if head.startswith(magic)), None)
 
 
 def _open(data: bytes | str | Path) -> Image.Image:
     if isinstance(data, (bytes, bytearray, memoryview)):
         if len(data) == 0:
-            raise InputError(FIELD, "is empty (0 bytes)")
+            raise ImageInputError("empty", "is empty (0 bytes)")
         source: io.BytesIO | Path = io.BytesIO(bytes(data))
     elif isinstance(data, (str, Path)):
         source = Path(data)
         if not source.is_file():
             raise InputError(FIELD, f"file not found: {source}")
+        if source.stat().st_size == 0:
+            raise ImageInputError("empty", f"is empty (0 bytes): {source}")
     else:
         raise InputError(FIELD, f"expected bytes or a file path, got {type(data).__name__}")
     try:
@@ -45,20 +78,23 @@ def _open(data: bytes | str | Path) -> Image.Image:
             warnings.simplefilter("error", Image.DecompressionBombWarning)
             return Image.open(source, formats=list(FORMATS))
     except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
-        raise InputError(FIELD, f"too many pixels to decode safely ({exc})") from None
+        raise ImageInputError("too_large", f"too many pixels to decode safely ({exc})") from None
     except UnidentifiedImageError:
-        raise InputError(FIELD, f"not a readable image; accepted formats: {', '.join(FORMATS)}") from None
+        claimed = _claimed_format(data)
+        if claimed is not None:
+            raise ImageInputError("unreadable", f"starts like a {claimed} file but its header is corrupt") from None
+        raise ImageInputError("unsupported", f"not a readable image; accepted formats: {', '.join(FORMATS)}") from None
     except (OSError, SyntaxError, ValueError) as exc:
-        raise InputError(FIELD, f"corrupt image header: {exc}") from None
+        raise ImageInputError("unreadable", f"corrupt image header: {exc}") from None
 
 
 def _check_size(img: Image.Image, max_pixels: int) -> None:
     w, h = img.size
     if w < 1 or h < 1:
-        raise InputError(FIELD, f"has an empty size {w}x{h}")
+        raise ImageInputError("unreadable", f"has an empty size {w}x{h}")
     if w * h > max_pixels or max(w, h) > MAX_SIDE:
-        raise InputError(
-            FIELD, f"{w}x{h} = {w * h} pixels exceeds the limit of {max_pixels} pixels "
+        raise ImageInputError(
+            "too_large", f"{w}x{h} = {w * h} pixels exceeds the limit of {max_pixels} pixels "
                    f"(and {MAX_SIDE} px per side); downscale it first")
 
 
@@ -107,19 +143,20 @@ def load_image(data: bytes | str | Path, max_pixels: int = MAX_PIXELS) -> np.nda
             upright = ImageOps.exif_transpose(img)
             arr = _to_rgb(upright)
         except (OSError, SyntaxError, ValueError, EOFError, IndexError) as exc:
-            raise InputError(FIELD, f"truncated or corrupt image data: {exc}") from None
+            raise ImageInputError("unreadable", f"truncated or corrupt image data: {exc}") from None
     finally:
         img.close()
     return np.ascontiguousarray(arr, dtype=np.uint8)
 
 
-def image_size(data: bytes | str | Path, max_pixels: int = MAX_PIXELS) -> tuple[int, int]:
-    """(width, height) of the image as :func:`load_image` returns it, read from the header only.
+def probe_image(data: bytes | str | Path, max_pixels: int = MAX_PIXELS) -> tuple[str, int, int]:
+    """(format, width, height) of the image as :func:`load_image` returns it, from the header only.
 
+    ``format`` is Pillow's name (one of :data:`FORMATS`; a multi-picture JPEG says ``MPO``).
     EXIF orientations 5-8 (a quarter turn) swap the stored width and height.
 
     Raises:
-        InputError: field "image": unreadable, wrong format or too large.
+        ImageInputError: empty, not an accepted format, a corrupt header or too large.
     """
     img = _open(data)
     try:
@@ -127,11 +164,21 @@ def image_size(data: bytes | str | Path, max_pixels: int = MAX_PIXELS) -> tuple[
         try:
             orientation = img.getexif().get(0x0112, 1)
         except (OSError, SyntaxError, ValueError, EOFError) as exc:
-            raise InputError(FIELD, f"corrupt image metadata: {exc}") from None
+            raise ImageInputError("unreadable", f"corrupt image metadata: {exc}") from None
         w, h = img.size
+        kind = str(img.format)
     finally:
         img.close()
-    return (h, w) if orientation in (5, 6, 7, 8) else (w, h)
+    return (kind, h, w) if orientation in (5, 6, 7, 8) else (kind, w, h)
+
+
+def image_size(data: bytes | str | Path, max_pixels: int = MAX_PIXELS) -> tuple[int, int]:
+    """(width, height) of the image as :func:`load_image` returns it, read from the header only.
+
+    Raises:
+        ImageInputError: see :func:`probe_image`.
+    """
+    return probe_image(data, max_pixels)[1:]
 
 
 def as_rgb_array(image: np.ndarray | bytes | str | Path) -> np.ndarray:

@@ -116,7 +116,7 @@ async def _read_inputs(service: JobService, image: UploadFile | None,
 )
 async def submit(
     request: Request,
-    image: Annotated[UploadFile | None, File(description="a PNG or JPEG photo")] = None,
+    image: Annotated[UploadFile | None, File(description="a photo: JPEG, PNG, WebP, BMP, TIFF or GIF (what the CLI reads)")] = None,
     detections: Annotated[UploadFile | None, File(
         description="detections JSON (the project's format or OpenPose JSON)")] = None,
     camera: Annotated[str | None, Form(

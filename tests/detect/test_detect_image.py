@@ -122,16 +122,17 @@ def test_cmyk_jpeg_and_webp(astronaut):
     assert np.abs(load_image(encode(astronaut, "WEBP", quality=95)).astype(float) - astronaut).mean() < 4
 
 
-@pytest.mark.parametrize("data, match", [
-    (b"", "empty"),
-    (b"not an image at all", "not a readable image"),
-    (b'{"image_size": [1, 1]}', "not a readable image"),
-    (b"%PDF-1.4\n", "not a readable image"),
+@pytest.mark.parametrize("data, match, reason", [
+    (b"", "empty", "empty"),
+    (b"not an image at all", "not a readable image", "unsupported"),
+    (b'{"image_size": [1, 1]}', "not a readable image", "unsupported"),
+    (b"%PDF-1.4\n", "not a readable image", "unsupported"),
+    (b"\x89PNG\r\n\x1a\n" + b"\0" * 50, "corrupt", "unreadable"),
 ])
-def test_wrong_format_is_an_input_error(data, match):
+def test_wrong_format_is_an_input_error(data, match, reason):
     with pytest.raises(InputError, match=match) as info:
         load_image(data)
-    assert info.value.field == "image"
+    assert info.value.field == "image" and info.value.reason == reason
 
 
 @pytest.mark.parametrize("fmt", ["PNG", "JPEG"])

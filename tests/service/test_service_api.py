@@ -219,6 +219,18 @@ def test_viewer_page(client):
     assert_error(client.get(f"{API}/{'b' * 22}/viewer"), 404, "not_found")
 
 
+def test_docs_page_is_served_from_our_own_files(client, make_client, tmp_path):
+    r = client.get("/docs")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assert "/static/vendor/swagger-ui/swagger-ui-bundle.js" in r.text and "/openapi.json" in r.text
+    assert "cdn" not in r.text.lower() and "https://" not in r.text
+    bundle = client.get("/static/vendor/swagger-ui/swagger-ui-bundle.js")
+    assert bundle.status_code == 200 and "SwaggerUIBundle" in bundle.text
+    assert client.get("/static/vendor/swagger-ui/swagger-ui.css").status_code == 200
+    bare = make_client(vendor_dir=tmp_path / "no-vendor")
+    assert "fetch_swagger_ui.sh" in assert_error(bare.get("/docs"), 503, "docs_unavailable")["message"]
+
+
 # -- failures recorded on the job -----------------------------------------------------------
 def test_input_error_inside_the_job_names_the_field(client):
     body = submit(client, {"fail": "input"}, wait=10).json()
@@ -281,13 +293,32 @@ def test_missing_detectors_are_a_422_that_says_how_to_install(client):
 
 @pytest.mark.parametrize(
     "content, code",
-    [(b"GIF89a" + b"\0" * 100, "unsupported_image"), (b"hello world", "unsupported_image"),
+    [(b"hello world", "unsupported_image"), (b"%PDF-1.4\n" + b"\0" * 50, "unsupported_image"),
+     (b"GIF89a" + b"\0" * 100, "unreadable_image"),
      (b"\xff\xd8\xff" + b"\0" * 50, "unreadable_image"),
      (b"\x89PNG\r\n\x1a\n" + b"\0" * 50, "unreadable_image")],
 )
 def test_bad_images_are_422(client, content, code):
     r = client.post(API, files={"image": ("a.png", content, "image/png")})
     assert_error(r, 422, code, "image")
+
+
+@pytest.mark.parametrize("fmt", ["WEBP", "BMP", "TIFF", "GIF"])
+def test_every_format_the_cli_reads_is_accepted(client, fmt):
+    out = io.BytesIO()
+    Image.new("RGB", (40, 30), (0, 90, 0)).save(out, format=fmt)
+    r = client.post(f"{API}?wait=10", files={"image": ("photo", out.getvalue(), "image/png")})
+    assert r.status_code == 200 and r.json()["status"] == "done", r.text
+
+
+def test_an_empty_upload_says_it_is_empty(client):
+    for field in ("image", "detections"):
+        err = assert_error(client.post(API, files={field: ("empty", b"", "image/png")}), 422,
+                           "empty_upload", field)
+        assert "empty" in err["message"]
+    r = client.post("/v1/plausibility", files={"scene": ("scene.glb", b"", "model/gltf-binary")},
+                    data={"floor_y": "0"})
+    assert_error(r, 422, "empty_upload", "scene")
 
 
 def test_wait_out_of_range_is_422(client):
@@ -330,7 +361,7 @@ def test_openapi_documents_the_contract(client):
     assert {"image", "detections", "options"} <= set(form)
     assert {"202", "200", "413", "422", "503"} <= set(post["responses"])
     assert "delete" in paths[API + "/{job_id}"]
-    assert client.get("/docs").status_code == 404  # its page would load Swagger UI from a CDN
+    assert client.get("/redoc").status_code == 404  # FastAPI's page would load ReDoc from a CDN
 
 
 # -- limits, keys, CORS, queue, time limit, restart (their own apps) ------------------------
@@ -399,7 +430,7 @@ def test_pixel_limit_and_bomb_headers(make_client):
     ok = c.post(f"{API}?wait=10", files={"image": ("a", png_bytes(100, 100))})
     assert ok.status_code == 200
     r = c.post(API, files={"image": ("a", png_bytes(101, 100))})
-    assert "101 x 100" in assert_error(r, 422, "image_too_large", "image")["message"]
+    assert "101x100" in assert_error(r, 422, "image_too_large", "image")["message"]
     bomb = png_claiming_size(100_000, 100_000)  # 10^10 pixels claimed by an 80-byte file
     assert len(bomb) < 200
     assert_error(c.post(API, files={"image": ("a", bomb)}), 422, "image_too_large", "image")

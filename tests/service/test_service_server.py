@@ -7,8 +7,10 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import shutil
 import subprocess
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -16,7 +18,7 @@ import httpx
 import numpy as np
 import pytest
 from PIL import Image
-from svc_helpers import DETECTIONS
+from svc_helpers import DETECTIONS, HERE, ROOT, free_port
 
 API = "/v1/reconstructions"
 
@@ -176,3 +178,36 @@ def test_viewer_renders_in_headless_chromium(server_factory, tmp_path):
     skin = (abs(canvas[..., 0] - 230) < 40) & (abs(canvas[..., 1] - 160) < 40) & (canvas[..., 2] < 160)
     assert red.sum() > 200, "no penetration marker drawn"
     assert skin.sum() > 2000, "the body mesh is not drawn"
+
+
+def test_a_second_server_on_the_same_data_folder_says_so_in_one_line(server_factory):
+    first = server_factory(via_cli=True, workers=1)
+    first.start()
+    env = {**os.environ, **first.env, "HOLOSCENE_DATA_DIR": str(first.data_dir),
+           "PYTHONPATH": os.pathsep.join([str(ROOT), str(HERE)])}
+    second = subprocess.run([sys.executable, "-m", "holoscene.cli", "serve", "--host", "127.0.0.1",
+                             "--port", str(free_port())], cwd=ROOT, env=env, capture_output=True,
+                            text=True, timeout=120, check=False)
+    assert second.returncode == 1
+    assert second.stdout == ""
+    lines = second.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("DataDirInUse: another server process uses")
+    assert httpx.get(first.url + "/healthz").status_code == 200  # the first one still serves
+
+
+def test_docs_page_lists_the_routes_in_headless_chromium(server_factory, tmp_path):
+    browser = _chromium()
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail("Debian chromium is missing: run scripts/setup.sh as root")
+        pytest.skip("chromium not installed (scripts/setup.sh installs it as root)")
+    server = server_factory(workers=1)
+    server.start()
+    flags = [*CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run([browser, *flags, "--dump-dom", f"{server.url}/docs"], check=False,
+                         capture_output=True, text=True, timeout=120).stdout
+    assert 'class="swagger-ui' in dom, dom[-2000:]  # Swagger UI ran and rendered the schema
+    listed = set(re.findall(r'data-path="([^"]*)"', dom))
+    schema = set(httpx.get(server.url + "/openapi.json").json()["paths"])
+    assert listed == schema and "/v1/reconstructions" in listed  # every route, from the schema
+    assert "Submit a reconstruction job" in dom
