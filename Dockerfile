@@ -1,6 +1,6 @@
 # holoscene service, CPU only. The image runs the same set-up script as the README
-# (scripts/setup.sh: CPU torch, the package, three.js, the Anny body-model cache, the detector
-# models), then serves the API with uvicorn as a non-root user.
+# (scripts/setup.sh: CPU torch, the package, three.js and Swagger UI, the Anny body-model and
+# template caches, the detector models), then serves the API with uvicorn as a non-root user.
 #
 #   docker build -t holoscene .            # python:3.11-slim base, CPU torch from the PyTorch CPU index
 #   docker run --rm -p 8000:8000 holoscene
@@ -8,7 +8,8 @@
 # Build arguments: BASE (any Debian-like image with python3 >= 3.10 and venv),
 # PIP_EXTRA_INDEX_URL (where the CPU build of torch comes from; empty to use PyPI/find-links
 # only), PIP_FIND_LINKS (a directory of wheels mounted into the build, e.g. a local CPU torch).
-# Building with podman on a machine without a registry: scripts/container-smoke.sh.
+# Building with podman on a machine without a registry: docs/container.md,
+# scripts/container-smoke.sh.
 ARG BASE=python:3.11-slim
 FROM ${BASE}
 
@@ -34,11 +35,14 @@ ENV HOME=/home/app \
     PYTHON=/opt/venv/bin/python
 
 COPY --chown=app:app . /app
-# HOLOSCENE_SKIP_EXAMPLE: no example run in the image; HOLOSCENE_SKIP_BROWSER: no Chromium.
+# The image serves; it runs no tests, so it skips what only the tests need: Chromium
+# (HOLOSCENE_SKIP_BROWSER), the detector tests' photos from Debian packages
+# (HOLOSCENE_SKIP_TEST_PHOTOS) and the example run (HOLOSCENE_SKIP_EXAMPLE).
 RUN python3 -m venv /opt/venv \
  && env ${PIP_FIND_LINKS:+PIP_FIND_LINKS=$PIP_FIND_LINKS} \
         ${PIP_EXTRA_INDEX_URL:+PIP_EXTRA_INDEX_URL=$PIP_EXTRA_INDEX_URL} \
-        HOLOSCENE_SKIP_EXAMPLE=1 HOLOSCENE_SKIP_BROWSER=1 bash scripts/setup.sh \
+        HOLOSCENE_SKIP_EXAMPLE=1 HOLOSCENE_SKIP_BROWSER=1 HOLOSCENE_SKIP_TEST_PHOTOS=1 \
+        bash scripts/setup.sh \
  && rm -rf /home/app/.npm /home/app/.cache/pip \
  && if ls /home/app/.cache/anny/*/build_compact_model_data_* >/dev/null 2>&1; then \
       find /home/app/.cache/anny \( -name 'load_data_*' -o -name 'build_model_data_*' \) -delete; \

@@ -95,6 +95,9 @@ curl -sf "$URL/readyz" > "$WORK/readyz.json" || { echo "[smoke] FAIL: never read
 echo "[smoke] ready after $(( $(date +%s) - T0 )) s: $(cat "$WORK/readyz.json")"
 "${PODMAN[@]}" healthcheck run "$CID" >/dev/null && echo "[smoke] HEALTHCHECK: healthy"
 "${PODMAN[@]}" exec "$CID" id -un | grep -qx app && echo "[smoke] runs as user app (non-root)"
+curl -sf "$URL/docs" | grep -q "/static/vendor/swagger-ui/swagger-ui-bundle.js" \
+  || { echo "[smoke] FAIL: /docs does not serve the image's own Swagger UI" >&2; exit 1; }
+echo "[smoke] /docs: Swagger UI from the image's own files"
 
 # 5. One job, waited for; its result and report.
 T0=$(date +%s.%N)
@@ -112,8 +115,17 @@ print(f"[smoke] job {job['id']}: done in {sys.argv[2]} s (client side); timings 
       json.dumps({k: round(v, 2) for k, v in job["timings"].items()}))
 PYEOF
 ID=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['id'])" "$WORK/job.json")
-curl -sf "$URL/v1/reconstructions/$ID/result" | python3 -c \
-  "import json, sys; r = json.load(sys.stdin); print('[smoke] result.json:', len(r['people']), 'person(s), body model', r.get('body_model'))"
+curl -sf "$URL/v1/reconstructions/$ID/result" > "$WORK/result.json"
+python3 - "$WORK/result.json" <<'PYEOF'
+import json, math, sys
+r = json.load(open(sys.argv[1]))  # holoscene.reconstruct.result_json's fields
+fitted = [p for p in r["people"] if p["status"] == "fitted"]
+assert fitted, r["people"]
+cam = r["camera"]
+print(f"[smoke] result.json: {len(fitted)} person(s) fitted ({fitted[0]['num_vertices']} vertices), "
+      f"{len(r['objects'])} object(s), camera pitch {math.degrees(cam['pitch']):.1f} deg, "
+      f"roll {math.degrees(cam['roll']):.1f} deg, floor_y {r['floor']['floor_y']:.2f} m")
+PYEOF
 curl -sf -o "$WORK/scene.glb" "$URL/v1/reconstructions/$ID/scene.glb"
 CODE=$(curl -s -o "$WORK/report.json" -w '%{http_code}' "$URL/v1/reconstructions/$ID/report")
 if [ "$CODE" = 200 ]; then
