@@ -24,6 +24,10 @@ def _cmd_warmup(args: argparse.Namespace) -> int:
     result = warm_caches(on_done=show)
     print(f"Anny body model and {result.grids} template distance grids ready ({result.grids_built} grids built "
           f"in {result.processes or 1} process(es), {result.seconds:.1f} s)")
+    from holoscene.pipeline import warm_physics_check
+
+    count, seconds = warm_physics_check()
+    print(f"{count} template convex decompositions for the physics check ready ({seconds:.1f} s)")
     return 0
 
 

@@ -12,15 +12,13 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import torch
 from PIL import Image
 
 from holoscene.camera import world_from_cam
-from holoscene.glb import MeshNode, floor_quad, write_glb
+from holoscene.glb import MeshNode, box_matrix, floor_quad, write_glb
 from holoscene.metrics import _rectangle_xz
 from holoscene.reconstruct import Reconstruction, result_json
 from holoscene.render import draw_meshes, draw_top_view
-from holoscene.scene.boxes import place_template
 
 PALETTE = ((70, 130, 220), (80, 180, 120), (220, 170, 60), (160, 100, 200), (60, 180, 190), (200, 100, 120))
 BODY_COLOUR = (230, 120, 90)
@@ -53,12 +51,12 @@ def scene_nodes(rec: Reconstruction) -> tuple[list[MeshNode], dict[str, dict]]:
     rot = world_from_cam(snap.pitch, snap.roll).numpy()
     nodes = []
     for i, (name, tmpl) in enumerate(zip(object_node_names(rec), rec.templates)):
-        verts = place_template(torch.tensor(tmpl.vertices), torch.tensor(snap.centre[i]),
-                               torch.tensor(snap.size[i]), torch.tensor(snap.yaw[i])).numpy()
         extras = {"role": "object", "template": tmpl.name, "category": rec.categories[i],
                   "detection_index": i, "centre": snap.centre[i].tolist(), "size": snap.size[i].tolist(),
                   "yaw": float(snap.yaw[i])}
-        nodes.append(MeshNode(name, verts, tmpl.faces, extras, PALETTE[i % len(PALETTE)]))
+        # the unit template under its box's transform: the check's decomposition cache hits
+        nodes.append(MeshNode(name, tmpl.vertices, tmpl.faces, extras, PALETTE[i % len(PALETTE)],
+                              matrix=box_matrix(snap.centre[i], snap.size[i], float(snap.yaw[i]))))
     labels, part_names = body_part_labels(len(rec.bodies[0].vertices)) if rec.bodies else (None, None)
     for k, body in enumerate(rec.bodies):
         name = "body" if k == 0 else f"body:{k}"
@@ -79,7 +77,7 @@ def overlay_image(rec: Reconstruction, image: Image.Image | None) -> Image.Image
         Image.new("RGB", (intr.width, intr.height), (255, 255, 255))
     rot = world_from_cam(snap.pitch, snap.roll).numpy()
     nodes, _ = scene_nodes(rec)
-    meshes = [(n.vertices @ rot, n.faces, n.color) for n in nodes if n.name != "floor"]
+    meshes = [(n.world_vertices() @ rot, n.faces, n.color) for n in nodes if n.name != "floor"]
     left = draw_meshes(canvas, meshes, intr.fx, intr.fy, intr.cx, intr.cy)
     footprints = [(_rectangle_xz(snap.centre[i], snap.size[i], float(snap.yaw[i])), PALETTE[i % len(PALETTE)])
                   for i in range(len(rec.categories))]

@@ -223,6 +223,44 @@ def run_physics_check(glb_path: Path, out_dir: Path) -> bool | None:
     return bool(result.plausible)
 
 
+def warm_physics_check(templates=None) -> tuple[int, float]:
+    """Decompose every built-in template once into the physics check's cache (coacd, minutes on
+    a fresh machine), so that no request pays for it: a reconstruction writes each object as its
+    unit template under a box transform (:mod:`holoscene.glb`), and the check caches convex parts
+    per template mesh. The templates go through a GLB written and read back exactly as a
+    reconstruction's, so the cache keys are the ones a request computes.
+
+    Args:
+        templates: the templates to decompose (default: every built-in one).
+
+    Returns:
+        (number of templates, seconds).
+    """
+    import tempfile
+
+    import physics_check
+    from physics_check.prepare import prepare_mesh, resolve_cache_dir
+
+    from holoscene.glb import MeshNode, box_matrix, floor_quad, write_glb
+    from holoscene.scene.templates import all_builtin_templates
+
+    t0 = time.perf_counter()
+    templates = all_builtin_templates() if templates is None else templates
+    nodes = [MeshNode(f"object:{i}_{t.category}", t.vertices, t.faces, {"role": "object", "template": t.name},
+                      matrix=box_matrix([3.0 * i, 0.5, 0.0], [1.0, 1.0, 1.0], 0.0))
+             for i, t in enumerate(templates)]
+    nodes.append(MeshNode("floor", *floor_quad(0.0, (0.0, 0.0), 4.0), {"role": "floor", "floor_y": 0.0}))
+    config = physics_check.CheckConfig()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "templates.glb"
+        write_glb(path, nodes, {})
+        scene = physics_check.load_glb(path)
+    cache = resolve_cache_dir(config)
+    for mesh in scene.meshes:
+        prepare_mesh(mesh, config, cache)
+    return len(templates), time.perf_counter() - t0
+
+
 def load_json_file(path: str | Path, field: str) -> Any:
     try:
         return json.loads(Path(path).read_text())
