@@ -87,6 +87,20 @@ def support_points(contacts: list[Contact], body: str, tolerance_m: float,
     return np.reshape(np.asarray(pts, dtype=np.float64), (-1, 3)), sorted(who)
 
 
+def floor_support_points(parts: tuple[np.ndarray, ...], floor_y: float, tolerance_m: float) -> np.ndarray:
+    """(P, 3) y-up vertices of a body's convex parts within ``tolerance_m`` above the floor (or
+    below it): where the body rests on the floor.
+
+    MuJoCo reports a few contacts per convex part and plane (3 or 4), chosen around the deepest
+    point, so a flat sole gives a patch of the foot rather than its outline; a rigid body resting
+    on a plane is supported by the hull of all its points on the plane, which these are.
+    """
+    if not parts:
+        return np.zeros((0, 3))
+    verts = np.concatenate([np.asarray(p, np.float64).reshape(-1, 3) for p in parts])
+    return verts[verts[:, 1] - floor_y <= tolerance_m]
+
+
 def polygon_margin(points_2d: np.ndarray, query_2d: np.ndarray) -> tuple[float, float]:
     """Signed distance (m) of ``query_2d`` (2,) inside (+) / outside (-) the convex hull of
     (P, 2) ``points_2d``, and the hull's area (m^2). Fewer than 3 points or collinear points

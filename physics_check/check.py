@@ -173,6 +173,10 @@ def body_support(body: PreparedMesh, prepared: list[PreparedMesh], found: list[C
     name = body.mesh.name
     tol = 1e-3 * config.contact_tolerance_mm
     pts, supporters = analysis.support_points(found, name, tol, config.support_normal_min)
+    on_floor = analysis.floor_support_points(body.decomposition.parts, floor_y, tol)
+    if len(on_floor):
+        pts = np.concatenate([pts, on_floor])
+        supporters = sorted(set(supporters) | {FLOOR})
     model = build_model(sim_bodies(prepared, None, name, config), floor_y, sim_params(config))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)

@@ -26,7 +26,11 @@ class CheckConfig:
     Penetration: a pair penetrates when its depth exceeds ``penetration_eps_mm``; the scene is
     implausible when the deepest pair exceeds ``max_penetration_mm``. Contacts count within
     ``contact_tolerance_mm``. Support: contact points whose normal toward the body is within
-    ``acos(support_normal_min)`` of vertical form the support polygon. Stability (NOTES.md 5):
+    ``acos(support_normal_min)`` of vertical, and the vertices of the body's convex parts within
+    ``contact_tolerance_mm`` of the floor, form the support polygon (MuJoCo reports only 3-4
+    contacts per part and plane, a patch of a flat sole: on standing ground-truth bodies whose
+    rigid simulation stayed at rest, 0.2 mm drop, the contacts alone put the centre of mass
+    86 mm outside). Stability (NOTES.md 5):
     an object is stable if after ``object_sim_s`` it tilted less than ``max_tilt_deg`` and dropped
     less than ``max_drop_mm`` (and, our addition, moved less than ``max_displacement_mm``: an
     object thrown out of a penetration is not at rest); a body is supported if its centre of mass projects inside its

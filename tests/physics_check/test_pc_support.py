@@ -160,3 +160,15 @@ def test_a_negative_drop_is_worded_as_a_rise():
     report = judge([], [body], [chair], [], CheckConfig(), 0.0)
     assert report.reasons == ["body falls: centre of mass rises 61 mm, tilts 12.5 deg in 0.5 s",
                               "object:0_chair is unstable: tilt 2.0 deg, rise 8.2 mm, moved 140 mm in 1 s"]
+
+
+def test_support_polygon_is_the_outline_of_what_rests_on_the_floor(config):
+    # A 0.6 x 0.4 m slab lying flat on the floor: it is held up by its whole underside, so the
+    # polygon is its footprint (0.24 m^2), not the patch around MuJoCo's few plane contacts.
+    unit = box("slab", (0.6, 0.1, 0.4), (0.1, 0.05, -0.2))
+    slab = SceneMesh("body", "body", unit.vertices, unit.faces, unit.transform)
+    report = check_scene(Scene((slab,), 0.0), replace(config, simulate=False, body_decomposition="hull"))
+    s = report.support[0]
+    assert s.supporters == ["floor"]
+    assert s.support_polygon_area_m2 == pytest.approx(0.24, rel=1e-3)
+    assert s.com_margin_mm == pytest.approx(200.0, abs=1.0)  # half the short side
