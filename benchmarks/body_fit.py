@@ -39,6 +39,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's holoscene
 
+from machine_info import machine_line  # benchmarks/machine_info.py
+
 from holoscene import metrics
 from holoscene.body.keypoints import INDEX
 from holoscene.body.model import BodyModel
@@ -225,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     print(file=sys.stderr)
     print(f"Stage I body fit on {args.n} synthetic {model.name} bodies (seed {args.seed}), torch threads "
           f"{torch.get_num_threads()}, {len(records)}/{len(jobs)} fits, {time.perf_counter() - t0:.0f} s total")
+    print(machine_line())
     print_table(records, args.noise)
     print_targets(records)
     print_focal(records)

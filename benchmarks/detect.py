@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from machine_info import machine_line
 from PIL import Image
 
 
@@ -100,6 +101,7 @@ def main() -> None:
     # first (512 x 512) photo
     base = {case: med for name, case, med, _ in images if name == images[0][0]}
     full = next(med for _, case, med, _ in rows if case == "invoke pose_landmark_full.tflite")
+    print(machine_line())
     print(f"threads={args.threads} repeats={args.repeats}")
     print(f"{'input':<22} {'step':<58} {'median ms':>10} {'p90 ms':>8} {'ratio':>6}")
     for name, case, med, p90 in rows:

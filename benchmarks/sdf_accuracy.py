@@ -22,6 +22,8 @@ import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from machine_info import machine_line
+
 from holoscene.scene.sdf import load_or_build, signed_distance_to_boxes, stack_grids  # noqa: E402
 from holoscene.scene.templates import builtin_templates  # noqa: E402
 
@@ -36,6 +38,7 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
+    print(machine_line())
     print(f"grid {args.resolution}^3; errors in mm; sign: share wrong among points > 1 cm from the surface")
     print(f"{'template':18s} {'size (m)':>16s} {'near med':>9s} {'p90':>6s} {'max':>6s} {'far med':>8s} {'p90':>6s}"
           f" {'max':>6s} {'sign':>7s} {'build s':>8s}")

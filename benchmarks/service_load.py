@@ -26,6 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
+from machine_info import machine_line
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "standing.json"
@@ -143,6 +144,7 @@ def main() -> int:
         while client.get(f"{url}/v1/reconstructions/{job_id}").json()["status"] not in (
                 "done", "failed"):
             time.sleep(0.1)
+        print(machine_line())
         print(f"server {url}; workers {args.workers}; task "
               f"{'quick (tests)' if args.quick else 'real pipeline'}; {os.cpu_count()} CPUs")
         print(f"{'measurement':<34} {'n':>5} {'p50 ms':>9} {'p95 ms':>9} {'p99 ms':>9}"
