@@ -1,58 +1,23 @@
-"""Stage II: the joint human-scene optimisation (paper section 3.3).
+"""Stage II: the joint human-scene optimisation (paper section 3.3), and the physics it leaves out.
 
-Body and scene alternate for ``outer_iterations`` rounds:
+Body and scene alternate for ``outer_iterations`` rounds (the paper's 20 x (3 L-BFGS body
+iterations, 10 Adam scene steps)); object yaws and the camera stay fixed, as in the paper:
 
-- body step (L-BFGS, strong Wolfe, ``body_iterations`` per round) on all body parameters:
-  the within-body loss of the Stage I fit's last stage (pulled toward the winning pose mode)
-  + lambda4 body-ground + lambda5 contact + lambda6 body-scene penetration, scene held fixed;
-- scene step (Adam, ``scene_iterations`` per round) on the box centres and sizes and the floor
-  (the layout's bottom): lambda1 box reprojection + lambda2 object-object penetration + our size
-  prior + lambda3 object-ground (+ lambda4 body-ground, lambda5 contact, lambda6 body-scene
-  penetration where the config lets them move the scene), body held fixed.
+- body step: the Stage I objective (pulled toward the winning pose mode) + lambda4 body-ground +
+  lambda5 contact + lambda6 body-scene penetration, and our physics terms
+  (:mod:`holoscene.losses.physics`): no vertex below the floor, the support region (both soles,
+  or the seat on the object under it, chosen from the pose: :func:`support_kind`) on its surface,
+  the centre of mass over the centre of pressure; the scene fixed;
+- scene step: box centres, sizes and the floor, by lambda1 reprojection, lambda2 object-object
+  penetration, our size prior and lambda3 object-ground; every box stands on the floor inside the
+  graph, so the boxes' own terms move the floor; penetration moves the objects only in the last
+  rounds, and never the floor.
 
-Orientations (object yaws) and the camera (pitch, roll) stay fixed, as in the paper. Every
-term is switched off by a weight of 0 (:func:`without`). Deviations, each a config field,
-chosen on 30 synthetic scenes of ``benchmarks/scene_fit.py`` (numbers in the README; dated
-numbers below predate the benchmark's 2026-12-16 session-6 changes, seated feet on the floor
-and the winding-number penetration metric, unless they say "current"):
-
-- the schedule is the paper's, 20 rounds of 3 L-BFGS body iterations and 10 Adam scene steps.
-  (Before ``body_on_floor`` we ran 5 rounds of 12 and 40, which let the body's depth move
-  further per round; with the rescale the paper's short alternations are better: in the
-  2026-12-16 ablation mean PJE 221 -> 200 mm, 3D IoU 33.1 -> 34.0 %);
-- body-scene penetration acts on the body at lambda6 = 1e5 (the paper: 1e2) and moves the
-  objects only in the last ``scene_penetration_rounds`` = 3 rounds, at 1e3, and never the floor.
-  The paper lets it move both every round; measured (current, 2026-12-16 session 7, seeds 0-29
-  and held-out 100-159): every round at 1e3 both ways a seated body and its chair chase each
-  other (contact pulls the body in, the chair is pushed back, the body follows: held-out seed 109
-  ended with its chair 27 cm too far) and Stage II lowered 3D IoU (36.8 -> 36.1, 31.6 -> 29.6 %);
-  with the objects moved only by their own terms it raised it (38.1, 32.2 %) but left a foot in
-  a table leg or a seat a few cm deep (penetration under 2 cm in 83 %); the last three rounds
-  clear that (93 % on both sets) for part of the gain (37.6, 31.6 %). lambda6 = 1e6 made a body
-  step diverge (such a step is skipped and counted in the log's ``body_steps_skipped``);
-- contact attracts only from outside an object (inside is the penetration term's job) and by
-  default moves only the body (``contact_moves_scene``);
-- body-ground moves only the body (``body_ground_moves_floor`` off). The floor still moves:
-  every box stands on it inside the autograd graph
-  (:meth:`holoscene.fit_scene.SceneState.box_centre`), so the boxes' reprojection and size
-  priors move it, as in the initialiser's floor solve. Before that coupling the floor moved only
-  by lambda4 (and by the float rounding of lambda3's |bottom - floor|: up to 27 cm of drift over
-  the rounds); with it, lambda4 on the floor cost 1.5 points of 3D IoU for 2 mm of PJE (seeds 0-29);
-- body-scene penetration also counts object surface inside the body (``object_in_body``);
-- before the first round the body is rescaled about the camera onto the floor
-  (``body_on_floor``): Stage I gives every body the mean height, so its depth is off by the
-  person's height ratio (on the 30 scenes the Stage I depth error tracked the height error with
-  r = 0.93), and lambda4 alone moved the floor to the body rather than the body to the floor;
-- every box stands on the floor (``objects_on_floor``, as in Stage I; in the graph, see above):
-  lambda3 alone let the penetration term push a chair 7 cm into the floor rather than
-  lift its sitter (the physics check flagged it). On the 30 scenes the constraint is within the
-  run-to-run spread (2026-12-16: 3D IoU 33.7 -> 34.0 %, PJE 198 -> 200 mm, penetration under
-  2 cm 80 -> 77 %); with it, lambda3 has no gradient left (every bottom is on the floor);
-- the joint sums over body vertices run on a subsample scaled by its stride, restricted each
-  round to vertices near an object or among the lowest.
-
-Body vertices come from the model in the camera frame and are mapped to the world frame with
-the fixed camera rotation.
+Before the first round the body is rescaled about the camera onto the floor (Stage I gives every
+body the mean height, so its depth is off by the height ratio); after the last, a longer body step
+and the same image-invariant rescale settle a body on its feet onto the floor. Every deviation
+from the paper is a field of :class:`JointFitConfig`; the measurements behind them are in
+``docs/experiments.md``, the current tables in ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -64,6 +29,7 @@ from dataclasses import asdict, dataclass, replace
 
 import torch
 
+from holoscene.body.keypoints import INDEX
 from holoscene.body.model import CONTACT_REGIONS, BodyModel, BodyOutput, BodyParams, rescale_body
 from holoscene.camera import Intrinsics, world_from_cam
 from holoscene.errors import FitError
@@ -78,14 +44,17 @@ from holoscene.fit_body import (
 from holoscene.fit_scene import SceneState, scene_losses, weighted_sum
 from holoscene.io import PersonDetection
 from holoscene.losses import joint as LJ
+from holoscene.losses import physics as LP
 from holoscene.losses import scene as LS
 from holoscene.scene.boxes import place_points
-from holoscene.scene.sdf import sdf_and_normal_to_boxes
+from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 
 logger = logging.getLogger(__name__)
 
 TERMS = ("reprojection", "object_penetration", "object_ground", "body_ground", "contact",
-         "body_penetration", "size_prior")
+         "body_penetration", "size_prior", "below_floor", "foot_support", "seat_support", "balance")
+#: the terms beyond the paper that aim at what the physics check verifies (holoscene.losses.physics)
+PHYSICS_TERMS = ("below_floor", "foot_support", "seat_support", "balance")
 
 
 @dataclass(frozen=True)
@@ -146,6 +115,24 @@ class JointFitConfig:
     #: lambda3 alone the penetration term pushed a chair 7 cm into the floor rather than lift
     #: the body sitting in it (the bundled example; the physics check flagged it).
     objects_on_floor: bool = True
+    #: physics (ours, beyond the paper; :mod:`holoscene.losses.physics`), on the body step only:
+    #: squared depth of body vertices below the floor beyond ``floor_tolerance_m`` ...
+    below_floor: float = 1e4
+    floor_tolerance_m: float = 0.003
+    #: ... each foot's lowest sole point on the floor (a body on its feet) ...
+    foot_support: float = 1e6
+    #: ... the seat region's lowest point on its seat (a seated body) ...
+    seat_support: float = 1e6
+    support_target_m: float = 0.002
+    #: ... and the centre of mass over the centre of pressure of the support (m^2)
+    balance: float = 1e4
+    support_band_m: float = 0.01
+    #: after the last round, rescale a body on its feet about the camera (the image unchanged)
+    #: so that its lowest sole point is ``support_target_m`` above the floor
+    settle: bool = True
+    #: ... after a last body step of this many L-BFGS iterations (the physics terms converge
+    #: slower than the alternation's short steps)
+    settle_iterations: int = 30
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -202,6 +189,19 @@ class _Body:
     problem: BodyProblem | None = None
     normals: torch.Tensor | None = None
     diverged: int = 0  # body steps that ended non-finite and were skipped
+    support: str = "feet"  # what carries the body: "feet" (the floor) or "seat" (an object)
+    subset_foot: torch.Tensor | None = None  # (S,) 0 left sole, 1 right sole, -1 neither
+    subset_seat: torch.Tensor | None = None  # (S,) bool: seat and back of the thighs
+    subset_volume: torch.Tensor | None = None  # (S,) lumped volume (m^3) for the centre of mass
+    subset_count: torch.Tensor | None = None  # (S,) vertices each subset vertex stands for
+    foot: torch.Tensor | None = None  # the subset's arrays restricted to ``ids`` (see _refresh)
+    seat: torch.Tensor | None = None
+    volume: torch.Tensor | None = None
+    count: torch.Tensor | None = None
+
+
+def _uses_physics(config: JointFitConfig) -> bool:
+    return any(getattr(config, t) for t in PHYSICS_TERMS)
 
 
 def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torch.Tensor,
@@ -209,7 +209,58 @@ def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torc
     contact = torch.unique(torch.cat([model.region_vertex_ids(r) for r in CONTACT_REGIONS]))
     sparse = torch.arange(0, model.num_vertices, config.vertex_stride)
     subset = torch.unique(torch.cat([sparse, contact[::config.contact_stride]]))
-    return _Body(model, params, terms, subset, torch.isin(subset, contact), rot, subset, torch.isin(subset, contact))
+    body = _Body(model, params, terms, subset, torch.isin(subset, contact), rot, subset, torch.isin(subset, contact))
+    if _uses_physics(config):
+        with torch.no_grad():
+            out = model(params)
+            verts = out.vertices[0].double() @ rot.double().T
+        body.subset_volume, body.subset_count = LP.sample_weights(verts, model.faces, subset)
+        body.subset_foot = _sole_sides(model, out, subset)
+        seat = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
+        body.subset_seat = torch.isin(subset, seat)
+    return body
+
+
+def _sole_sides(model: BodyModel, out: BodyOutput, subset: torch.Tensor) -> torch.Tensor:
+    """(S,) 0 / 1 for the subset's sole vertices nearer the left / right ankle, -1 for the rest."""
+    soles = model.region_vertex_ids("soles")
+    ankles = out.keypoints[0, [INDEX["left_ankle"], INDEX["right_ankle"]]]  # (2, 3)
+    side = torch.cdist(out.vertices[0, soles], ankles).argmin(dim=1)
+    full = torch.full((model.num_vertices,), -1, dtype=torch.long)
+    full[soles] = side
+    return full[subset]
+
+
+def support_kind(body_mode: str, seat_distance_m: float, seat_height_m: float,
+                 max_seat_distance_m: float = 0.15, min_seat_height_m: float = 0.2) -> str:
+    """What carries a body: ``"seat"`` when its Stage I pose is a sitting one, its seat region is
+    within ``max_seat_distance_m`` of an object and that region is at least ``min_seat_height_m``
+    above the floor (a chair, a sofa, a bed); ``"feet"`` (the floor) otherwise: standing,
+    crouching, or sitting with nothing under it.
+    """
+    seated = body_mode.startswith("sitting")
+    return "seat" if seated and seat_distance_m < max_seat_distance_m and seat_height_m > min_seat_height_m \
+        else "feet"
+
+
+def _choose_support(body: _Body, state: SceneState, mode: str) -> None:
+    """Decide once, from the posed body and the scene before the first round, what carries it."""
+    if body.subset_seat is None:
+        return
+    with torch.no_grad():
+        verts = body.model(body.params).vertices[0] @ body.rot.T
+        seat = verts[body.subset[body.subset_seat]]
+        dist = math.inf
+        if state.num_objects:
+            centre, size = state.box_centre(), state.size()
+            d, _ = sdf_and_normal_to_boxes(seat, state.grids, state.half_extent, centre, size, state.yaw)
+            # only an object under the seat can carry it (not the table the person sits at)
+            local = torch.einsum("oji,oj->oi", yaw_matrix(state.yaw), seat.mean(dim=0) - centre)  # (O, 3)
+            under = (local[:, [0, 2]].abs() <= size[:, [0, 2]] / 2).all(dim=1)
+            if bool(under.any()):
+                dist = float(d[under].min())
+        height = float(seat[:, 1].min() - state.floor_y)
+    body.support = support_kind(mode, dist, height)
 
 
 def floor_depth_factor(sole_points_world: torch.Tensor, floor_y: float, lowest: int = 20) -> float:
@@ -233,6 +284,36 @@ def floor_depth_factor(sole_points_world: torch.Tensor, floor_y: float, lowest: 
     return float(floor_y) / float(low[1])
 
 
+def _physics_summary(body: _Body, state: SceneState, config: JointFitConfig) -> dict[str, float]:
+    """The physics terms of the final body as distances (millimetres): the root of each term."""
+    _refresh(body, state, config)
+    with torch.no_grad():
+        terms = _joint_terms(state, _posed_world(body, body.params), body, config)
+    return {f"{k}_mm": round(1000 * math.sqrt(max(float(terms[k]), 0.0)), 2) for k in PHYSICS_TERMS if k in terms}
+
+
+def _settle_on_floor(body: _Body, floor_y: float, config: JointFitConfig) -> float:
+    """Rescale a body on its feet about the camera (its image unchanged) so that its lowest sole
+    vertex is ``support_target_m`` above the floor; returns the factor (bounded by
+    ``max_rescale``; 1.0 when the soles are not below the camera)."""
+    model = body.model
+    with torch.no_grad():
+        soles = model(body.params).vertices[0][model.region_vertex_ids("soles")].double() @ body.rot.double().T
+    total = 1.0
+    for _ in range(2):  # the rescale changes the shape a little too: a second pass lands it
+        with torch.no_grad():
+            soles = model(body.params).vertices[0][model.region_vertex_ids("soles")].double() @ body.rot.double().T
+        low = float(soles[:, 1].min())
+        if low > -1e-3:
+            break
+        factor = (floor_y + config.support_target_m) / low
+        bound = config.max_rescale - abs(math.log(total))
+        factor = math.exp(max(-bound, min(bound, math.log(factor))))
+        body.params = rescale_body(model, body.params, factor)
+        total *= factor
+    return total
+
+
 def _refresh(body: _Body, state: SceneState, config: JointFitConfig) -> None:
     """Once per round: the vertex normals (full mesh) and the active subset the joint terms read:
     vertices of ``ids`` within ``active_distance_m`` of an object (contact and penetration are
@@ -248,9 +329,14 @@ def _refresh(body: _Body, state: SceneState, config: JointFitConfig) -> None:
             dist, _ = sdf_and_normal_to_boxes(sub, state.grids, state.half_extent, state.box_centre(), state.size(),
                                               state.yaw)
             keep |= dist.min(dim=0).values < config.active_distance_m  # near, or inside at any depth
+        if body.subset_volume is not None:
+            keep[:] = True  # the centre of mass and the support need the whole subset
     body.ids = body.subset[keep]
     body.normals = normals[keep]
     body.is_contact = body.subset_contact[keep]
+    if body.subset_volume is not None:
+        body.foot, body.seat = body.subset_foot[keep], body.subset_seat[keep]
+        body.volume, body.count = body.subset_volume[keep].float(), body.subset_count[keep].float()
     body.problem = body.terms.problem(body.ids)
 
 
@@ -262,12 +348,45 @@ def _joint_terms(state: SceneState, verts_world: torch.Tensor, body: _Body,
     # floor under every object (only body-ground, when it may, and the boxes' reprojection move it)
     size, centre = state.size(), state.box_centre(floor_gradient=False)
     out = {"body_ground": LJ.body_ground(verts_world, state.floor_y)}
-    if not state.num_objects or not (config.contact or config.body_penetration):
-        return out  # contact and penetration are 0 without objects
-    # one sampling of the objects' distance fields serves both terms (the contact vertices are
-    # most of the active subset)
-    dist, normal = sdf_and_normal_to_boxes(verts_world, state.grids, state.half_extent, centre, size,
-                                           state.yaw)
+    seat_distance = None
+    if state.num_objects and (config.contact or config.body_penetration or config.seat_support
+                              or (config.balance and body.support == "seat")):
+        dist, normal = sdf_and_normal_to_boxes(verts_world, state.grids, state.half_extent, centre, size,
+                                               state.yaw)
+        seat_distance = dist.min(dim=0).values
+        out.update(_scene_contact_terms(state, verts_world, body, config, dist, normal, centre, size))
+    if body.volume is not None and _uses_physics(config):
+        out.update(_physics_terms(verts_world, state.floor_y, body, config, seat_distance))
+    return out
+
+
+def _physics_terms(verts_world: torch.Tensor, floor_y: torch.Tensor, body: _Body, config: JointFitConfig,
+                   seat_distance: torch.Tensor | None) -> dict[str, torch.Tensor]:
+    """Below-floor, support and balance on the active subset (all of it: see :func:`_refresh`).
+    ``seat_distance``: (P,) each vertex's signed distance to the nearest object, or None."""
+    heights = verts_world[:, 1] - floor_y.detach()
+    out = {"below_floor": LP.below_surface(heights, config.floor_tolerance_m)}
+    soles = body.foot >= 0
+    if body.support == "seat" and seat_distance is not None:
+        out["seat_support"] = LP.support_gap(seat_distance[body.seat], config.support_target_m)
+        points = soles | body.seat
+        support_heights = torch.where(body.seat, seat_distance, heights)[points]
+    else:
+        out["foot_support"] = sum(LP.support_gap(heights[body.foot == k], config.support_target_m)
+                                  for k in (0, 1) if bool((body.foot == k).any()))
+        points, support_heights = soles, heights[soles]
+    if config.balance and bool(points.any()):
+        com = LP.centre_of_mass(verts_world, body.volume, body.count)
+        out["balance"] = LP.balance(com[[0, 2]], verts_world[points][:, [0, 2]], support_heights,
+                                    config.support_band_m)
+    return out
+
+
+def _scene_contact_terms(state: SceneState, verts_world: torch.Tensor, body: _Body, config: JointFitConfig,
+                         dist: torch.Tensor, normal: torch.Tensor, centre: torch.Tensor,
+                         size: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Contact and body-scene penetration from the objects' distance fields sampled once."""
+    out = {}
     if config.contact:
         mask = body.is_contact
         out["contact"] = config.contact_stride * LJ.contact_from_sdf(
@@ -320,7 +439,8 @@ def _scene_step(body: _Body | None, state: SceneState, intr: Intrinsics, opt: to
         weights["body_penetration"] = config.scene_penetration
     # the joint terms this step weighs (the others are not computed: in most rounds none is, and
     # sampling the distance fields for them was most of the scene step's time)
-    joint = replace(config, contact=weights["contact"], body_penetration=weights["body_penetration"])
+    joint = replace(config, contact=weights["contact"], body_penetration=weights["body_penetration"],
+                    **{t: 0.0 for t in PHYSICS_TERMS})  # the physics terms move the body only
     use_joint = body is not None and any(weights[t] for t in ("body_ground", "contact", "body_penetration"))
     if use_joint:
         with torch.no_grad():
@@ -359,6 +479,7 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
             b.params = rescale_body(model, b.params, factor)
             rescale = factor
             logger.debug("stage II: body rescaled by %.3f to stand on the floor", factor)
+        _choose_support(b, state, fit.mode)
     leaves = [state.centre, state.log_size, state.floor_y]
     state.on_floor = config.objects_on_floor
     for p in leaves:
@@ -381,7 +502,17 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
             scene_s += time.perf_counter() - t
     for p in leaves:
         p.requires_grad_(False)
+    settle = 1.0
+    if b is not None and config.settle and config.settle_iterations and config.optimise_body and _uses_physics(config):
+        t = time.perf_counter()
+        _refresh(b, state, config)
+        evaluations += _body_step(b, state, replace(config, body_iterations=config.settle_iterations))
+        body_s += time.perf_counter() - t
+    if b is not None and config.settle and b.support == "feet":
+        settle = _settle_on_floor(b, float(state.floor_y), config)
+    physics = {} if b is None or b.volume is None else _physics_summary(b, state, config)
     log = {"seconds": time.perf_counter() - t0, "body_seconds": body_s, "scene_seconds": scene_s,
-           "body_evaluations": evaluations, "body_rescale": rescale,
+           "body_evaluations": evaluations, "body_rescale": rescale, "settle_rescale": settle,
+           "support": None if b is None else b.support, "physics": physics,
            "body_steps_skipped": 0 if b is None else b.diverged}
     return (b.params if b is not None else None), log

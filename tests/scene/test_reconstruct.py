@@ -167,7 +167,7 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     soles = model.region_vertex_ids("soles").numpy()
     out, low_off = {}, None
     for on in (True, False):
-        joint = replace(FAST.joint, outer_iterations=0, body_on_floor=on)
+        joint = replace(FAST.joint, outer_iterations=0, body_on_floor=on, settle=False)
         out[on] = reconstruct(detections, model, replace(FAST, joint=joint), body_result=body_fit)
     for on, r in out.items():
         rot = world_from_cam(r.scene.pitch, r.scene.roll).numpy()
@@ -185,6 +185,30 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     # a scaling about the camera by k takes the soles' height y to k y: k = floor / Stage I soles
     assert depth_ratio == pytest.approx(out[False].scene.floor_y / low_off, abs=2e-3)
     assert abs(depth_ratio - 1) > 0.005  # and it moved (the Stage I soles were over 1 cm off)
+
+
+def test_settle_puts_a_standing_body_on_the_floor_with_its_image_unchanged(model):
+    """After the rounds, a body on its feet is rescaled about the camera until its lowest sole
+    vertex is ``support_target_m`` above the floor: the same image, the contact the check needs."""
+    from holoscene.camera import world_from_cam
+
+    detections = load_detections(EXAMPLE.parent / "standing.json")
+    soles = model.region_vertex_ids("soles").numpy()
+    base = replace(FAST.joint, outer_iterations=2, settle_iterations=0)
+    rec = {on: reconstruct(detections, model, replace(FAST, joint=replace(base, settle=on))) for on in (True, False)}
+    assert rec[True].stage2_log["support"] == "feet"
+    lows = {}
+    for on, r in rec.items():
+        rot = world_from_cam(r.scene.pitch, r.scene.roll).numpy()
+        lows[on] = float((r.bodies[0].vertices[soles] @ rot.T)[:, 1].min() - r.scene.floor_y)
+    assert lows[True] == pytest.approx(FAST.joint.support_target_m, abs=1e-3)
+    assert abs(lows[False] - FAST.joint.support_target_m) > 3e-3  # it had something to do
+    factor = rec[True].stage2_log["settle_rescale"]
+    assert rec[False].stage2_log["settle_rescale"] == 1.0 and abs(factor - 1.0) > 1e-3
+    uv = lambda kp: kp[:, :2] / kp[:, 2:] * rec[True].intrinsics.fx
+    assert np.abs(uv(rec[True].bodies[0].keypoints) - uv(rec[False].bodies[0].keypoints)).mean() < 1.5
+    depth_ratio = rec[True].bodies[0].keypoints[:, 2].mean() / rec[False].bodies[0].keypoints[:, 2].mean()
+    assert depth_ratio == pytest.approx(factor, abs=5e-3)
 
 
 def test_penetration_moves_the_scene_out_of_a_fixed_body(model):
