@@ -1,7 +1,9 @@
 """Scene benchmark: the paper's tables on synthetic scenes with ground truth.
 
-    python benchmarks/scene_fit.py [--scenes 30] [--ablations] [--threads 1] [--jobs 1] [--draws 1]
-                                   [--tilt-noise DEG ...]
+    python benchmarks/scene_fit.py [--scenes 30] [--first-seed 0] [--ablations] [--threads 1] [--jobs 1]
+                                   [--draws 1] [--tilt-noise DEG ...] [--no-check]
+
+Seeds: defaults are tuned on seeds 0-29; seeds 100-159 are held out (report them, never tune on them).
 
 Rows: "initialisation" (our geometric scene initialiser, with the Stage I body), "Stage I
 only", "full" (Stage I + II); with --ablations one row per loss switched off (Stage I and II
@@ -13,8 +15,13 @@ Columns: mean 3D IoU and 2D IoU (%), camera height error (cm: mean, median, shar
 within 10 cm), pitch / roll error (deg), PJE (mean, median) and V2V (mm, camera frame), max
 body-object penetration (cm, median over scenes, exact mesh geometry both ways: body vertices
 in objects and object surface in the body), share of scenes under 2 cm, non-collision score,
-contact score; then the same for the scenes whose Stage I body is sane (PJE < 300 mm), and the
-time per stage (median seconds). The Stage I body fit is computed once
+contact score; the physics check (``physics_check.check_scene``, default ``CheckConfig``) of
+every row's scene as a reconstruction writes it: share of scenes that pass (check_pass, %), share
+free of hard failures (hard_free, %: penetration over the limit of body-floor, body-object or
+object-object, a floating body, an unstable object), the check's median seconds, and a table of
+failure classes per row; a "ground truth" row checks the true scene (true body, true boxes as
+templates, true floor). Then the same for the scenes whose Stage I body is sane (PJE < 300 mm),
+the time per stage (median seconds) and a machine reference (one full Anny forward + backward). The Stage I body fit is computed once
 per scene and shared by every row.
 
 ``--tilt-noise 1.0 2.0`` adds, per value s, the rows "initialisation, tilt +-s deg", "Stage I
@@ -47,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from holoscene.body.anny_model import get_anny_body
 from holoscene.camera import world_from_cam
 from holoscene.fit_body import fit_people
-from holoscene.fit_joint import without
+from holoscene.fit_joint import PHYSICS_TERMS, without
 from holoscene.io import CameraTilt
 from holoscene.losses.scene import projected_boxes
 from holoscene.metrics import (
@@ -60,6 +67,11 @@ from holoscene.metrics import (
 from holoscene.reconstruct import ReconstructConfig, reconstruct
 from holoscene.scene.boxes import box_corners_world, world_to_cam
 from holoscene.synth.scene import make_scene, placed_mesh
+
+import physics_check
+from holoscene.glb import box_matrix
+from holoscene.outputs import body_part_labels
+from holoscene.scene.templates import all_builtin_templates
 
 ABLATIONS = ("reprojection", "object_penetration", "object_ground", "body_ground", "contact", "body_penetration")
 
@@ -88,11 +100,88 @@ def scene_metrics(scene, snap, body, templates, body_faces=None) -> dict:
     return out
 
 
+#: failure classes of the physics check; "hard" ones no pose choice excuses (issue 16's list)
+HARD_FAILURES = ("body-floor penetration", "body-object penetration", "object-object penetration",
+                 "body floating", "object unstable")
+SOFT_FAILURES = ("body unbalanced", "body falls", "simulation warning")
+
+
+def physics_scene(snap, body_vertices_cam, templates, body_faces) -> physics_check.Scene:
+    """The physics check's scene of one snapshot, as a reconstruction writes it (objects: unit
+    templates under their box transform; the body in the world frame with its part labels)."""
+    meshes = [physics_check.SceneMesh(f"object:{k}_{t.category}", "object", t.vertices, t.faces,
+                                      box_matrix(snap.centre[k], snap.size[k], float(snap.yaw[k])),
+                                      template=t.name)
+              for k, t in enumerate(templates)]
+    if body_vertices_cam is not None:
+        verts = body_vertices_cam @ world_from_cam(snap.pitch, snap.roll).numpy().T
+        labels, names = body_part_labels(len(verts))
+        meshes.append(physics_check.SceneMesh("body", "body", verts, body_faces, part_labels=labels,
+                                              part_names=names))
+    return physics_check.Scene(tuple(meshes), float(snap.floor_y))
+
+
+def failure_classes(report, config: physics_check.CheckConfig) -> list[str]:
+    """The classes (HARD_FAILURES, SOFT_FAILURES) of every reason a report gives."""
+    out = []
+    for p in report.pairs:
+        if p.max_depth_mm > config.max_penetration_mm:
+            kinds = sorted("floor" if n == "floor" else n.split(":")[0] for n in (p.a, p.b))
+            out.append({("body", "floor"): "body-floor penetration", ("body", "object"): "body-object penetration",
+                        ("floor", "object"): "object-floor penetration"}.get(tuple(kinds), "object-object penetration"))
+    for sup in report.support:
+        if not sup.supported:
+            out.append("body floating" if sup.support_points == 0 else
+                       "body unbalanced" if not sup.com_inside_support_polygon else "body falls")
+    out += ["object unstable" for o in report.objects if not o.stable]
+    out += ["simulation warning" for _ in report.sim_warnings]
+    return out
+
+
+def check_metrics(scene: physics_check.Scene, config: physics_check.CheckConfig) -> dict:
+    """Pass (100 / 0), free of hard failures (100 / 0), the check's seconds and failure classes."""
+    t = time.perf_counter()
+    report = physics_check.check_scene(scene, config)
+    classes = failure_classes(report, config)
+    return {"check_pass": 100.0 * report.plausible,
+            "hard_free": 100.0 * (not any(c in HARD_FAILURES or c == "object-floor penetration" for c in classes)),
+            "check_s": time.perf_counter() - t, "failures": classes}
+
+
+def gt_snapshot(scene):
+    """The ground truth as a scene snapshot (true boxes, floor, camera) and its templates."""
+    from holoscene.reconstruct import SceneSnapshot
+
+    by_name = {t.name: t for t in all_builtin_templates()}
+    objs = scene.objects
+    snap = SceneSnapshot(np.array([o.centre for o in objs]), np.array([o.size for o in objs]),
+                         np.array([o.yaw for o in objs]), scene.pitch, scene.roll, scene.floor_y,
+                         np.zeros(3), np.zeros(3))
+    return snap, [by_name[o.template] for o in objs]
+
+
+def anny_reference_ms(model, repeats: int = 20) -> float:
+    """Median milliseconds of one full Anny forward and backward (batch 1): a machine reference
+    printed beside the times, since machines differ by 2-3x."""
+    params = model.zero_params(1)
+    params.body_pose = model.modes["standing"][None].clone().requires_grad_(True)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = model(params)
+        out.vertices.sum().backward()
+        times.append(time.perf_counter() - t)
+    return 1000 * float(np.median(times))
+
+
 def summarise(rows: list[dict]) -> dict:
-    keys = rows[0].keys()
+    keys = [k for k in rows[0].keys() if k != "failures"]
     s = {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
-    s["height_med"] = float(np.median([r["height_cm"] for r in rows]))
-    s["height<=10"] = float(100 * np.mean([r["height_cm"] <= 10 for r in rows]))
+    if "check_s" in keys:
+        s["check_s"] = float(np.median([r["check_s"] for r in rows]))
+    if "height_cm" in keys:  # (the ground-truth row has only the check's columns)
+        s["height_med"] = float(np.median([r["height_cm"] for r in rows]))
+        s["height<=10"] = float(100 * np.mean([r["height_cm"] <= 10 for r in rows]))
     if "pje_mm" in keys:
         s["pje_med"] = float(np.nanmedian([r["pje_mm"] for r in rows]))
     if "pen_cm" in keys:
@@ -104,7 +193,7 @@ def summarise(rows: list[dict]) -> dict:
 
 def print_table(results: dict[str, dict]) -> None:
     cols = ("iou3d", "iou2d", "height_cm", "height_med", "height<=10", "pitch_deg", "roll_deg", "pje_mm",
-            "pje_med", "v2v_mm", "pen_cm", "pen<2cm", "noncol", "contact")
+            "pje_med", "v2v_mm", "pen_cm", "pen<2cm", "noncol", "contact", "check_pass", "hard_free", "check_s")
     width = max([24] + [len(name) + 1 for name in results])
     print(f"{'row':{width}s}" + "".join(f"{c:>11s}" for c in cols))
     for name, s in results.items():
@@ -123,6 +212,11 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
         if term in ("reprojection", "object_penetration"):
             stage1 = replace(stage1, **{term: 0.0})
         variants[f"w/o {term}"] = replace(base, joint=joint, stage1=stage1)
+    for term in PHYSICS_TERMS:
+        variants[f"w/o {term}"] = replace(base, joint=without(base.joint, term))
+    variants["w/o physics terms, settle"] = replace(base, joint=replace(
+        base.joint, settle=False, **{t: 0.0 for t in PHYSICS_TERMS}))
+    variants["w/o settle"] = replace(base, joint=replace(base.joint, settle=False))
     every = base.joint.outer_iterations
     variants["paper lambda6 = 1e2, every round"] = replace(base, joint=replace(
         base.joint, body_penetration=1e2, scene_penetration=1e2, scene_penetration_rounds=every))
@@ -163,8 +257,22 @@ def measured_tilt(scene, noise_deg: float) -> CameraTilt:
                       max(float(np.radians(noise_deg)), 1e-4))
 
 
+def print_failures(results: dict[str, list[dict]]) -> None:
+    """Per row: how many scenes fail for each class of reason (a scene may fail for several)."""
+    classes = [*HARD_FAILURES, "object-floor penetration", *SOFT_FAILURES]
+    rows = {k: v for k, v in results.items() if v and "failures" in v[0]}
+    if not rows:
+        return
+    width = max([24] + [len(name) + 1 for name in rows])
+    print(f"\nphysics check failures (scenes per class; hard: {', '.join(HARD_FAILURES)})")
+    print(f"{'row':{width}s}" + "".join(f"{c.replace(' penetration', ' pen'):>19s}" for c in classes))
+    for name, v in rows.items():
+        counts = [sum(c in r["failures"] for r in v) for c in classes]
+        print(f"{name:{width}s}" + "".join(f"{n:19d}" for n in counts))
+
+
 def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
-              draws: int = 1, tilt_noise: tuple[float, ...] = ()) -> tuple[list[dict], dict, str]:
+              draws: int = 1, tilt_noise: tuple[float, ...] = (), check: bool = True) -> tuple[list[dict], dict, str]:
     """One scene through every variant, ``draws`` times (:func:`perturbed`; the Stage I body fit
     shared): per draw its metric rows, the first draw's "full" timings and a progress line.
     ``tilt_noise``: the ``--tilt-noise`` values (degrees), run on the first draw only."""
@@ -172,6 +280,14 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
     model = get_anny_body()
     base = variants["full"]
     scene = make_scene(seed, model)
+    check_config = physics_check.CheckConfig()
+
+    def with_check(row: dict, snap, body, templates) -> dict:
+        if check:
+            verts = None if body is None else body.vertices
+            row.update(check_metrics(physics_scene(snap, verts, templates, model.faces.numpy()), check_config))
+        return row
+
     cpu = time.process_time()
     body_fit = fit_people(scene.detections, model, base.body)
     body_cpu = time.process_time() - cpu
@@ -185,11 +301,18 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
             total = time.perf_counter() - t + body_fit.seconds
             total_cpu = time.process_time() - cpu + body_cpu
             body = rec.bodies[0] if rec.bodies else None
-            rows[name] = scene_metrics(scene, rec.scene, body, rec.templates, rec.body_faces)
+            rows[name] = with_check(scene_metrics(scene, rec.scene, body, rec.templates, rec.body_faces),
+                                    rec.scene, body, rec.templates)
             if name == "full":
                 body1 = rec.bodies_stage1[0] if rec.bodies_stage1 else None
-                rows["initialisation"] = scene_metrics(scene, rec.scene_init, body1, rec.templates, rec.body_faces)
-                rows["Stage I only"] = scene_metrics(scene, rec.scene_stage1, body1, rec.templates, rec.body_faces)
+                rows["initialisation"] = with_check(scene_metrics(scene, rec.scene_init, body1, rec.templates,
+                                                                  rec.body_faces), rec.scene_init, body1, rec.templates)
+                rows["Stage I only"] = with_check(scene_metrics(scene, rec.scene_stage1, body1, rec.templates,
+                                                                rec.body_faces), rec.scene_stage1, body1, rec.templates)
+                if draw == 0 and check:
+                    gt, gt_templates = gt_snapshot(scene)
+                    rows["ground truth"] = check_metrics(physics_scene(gt, scene.body_vertices_cam, gt_templates,
+                                                                       model.faces.numpy()), check_config)
                 if draw == 0:
                     # CPU seconds beside wall seconds: on a shared host the wall clock also counts
                     # the neighbours (one thread: CPU time is the work itself)
@@ -209,6 +332,9 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
     line = (f"seed {seed:3d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
             f"height {s1['height_cm']:5.1f} -> {f['height_cm']:5.1f} cm  PJE {s1.get('pje_mm', np.nan):6.1f} -> "
             f"{f.get('pje_mm', np.nan):6.1f} mm  pen {s1.get('pen_cm', np.nan):5.1f} -> {f.get('pen_cm', np.nan):5.1f} cm")
+    if check:
+        line += "  check: " + "; ".join(f"{k} {'pass' if rows[k]['check_pass'] else ', '.join(rows[k]['failures'])}"
+                                        for k in ("ground truth", "Stage I only", "full"))
     return per_draw, times, line
 
 
@@ -224,6 +350,10 @@ def main() -> int:
                     help="run every row this many times with a 1e-5 change of Stage II's lr_centre and print the spread")
     ap.add_argument("--tilt-noise", type=float, nargs="+", default=[], metavar="DEG",
                     help="also run every scene with a measured camera tilt (truth + this much Gaussian noise, degrees)")
+    ap.add_argument("--rows", nargs="+", default=[], metavar="ROW",
+                    help="run only these ablation rows beside 'full' (names as printed with --ablations)")
+    ap.add_argument("--no-check", action="store_true",
+                    help="skip the physics check columns (pass, hard-failure free, check time) and the ground-truth row")
     args = ap.parse_args()
     if args.draws < 1 or args.scenes < 1:
         ap.error("--draws and --scenes must be at least 1")
@@ -235,9 +365,20 @@ def main() -> int:
     base = ReconstructConfig()
     if args.body_ground is not None:
         base = replace(base, joint=replace(base.joint, body_ground=args.body_ground))
-    variants = variants_for(base, args.ablations)
+    variants = variants_for(base, args.ablations or bool(args.rows))
+    if args.rows:
+        unknown = sorted(set(args.rows) - set(variants))
+        if unknown:
+            ap.error(f"unknown --rows {unknown}; known: {sorted(variants)}")
+        variants = {k: v for k, v in variants.items() if k == "full" or k in args.rows}
     seeds = list(range(args.first_seed, args.first_seed + args.scenes))
-    names = ["initialisation", "Stage I only", *variants]
+    check = not args.no_check
+    names = (["ground truth"] if check else []) + ["initialisation", "Stage I only", *variants]
+    if check:
+        from holoscene.pipeline import warm_physics_check
+
+        warm_physics_check()  # the templates' convex parts, once (cached on disk)
+    reference_ms = anny_reference_ms(get_anny_body())
     tilt_names = [name for n in args.tilt_noise for name in tilt_rows(n)]
     draws: list[dict[str, list[dict]]] = [{k: [] for k in names} for _ in range(args.draws)]
     draws[0].update({k: [] for k in tilt_names})
@@ -246,20 +387,24 @@ def main() -> int:
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(args.jobs) as pool:
             for result in pool.imap(partial(run_scene, variants=variants, threads=args.threads,
-                                            draws=args.draws, tilt_noise=tuple(args.tilt_noise)), seeds):
+                                            draws=args.draws, tilt_noise=tuple(args.tilt_noise), check=check), seeds):
                 _collect(result, draws, times)
     else:
         for seed in seeds:
-            _collect(run_scene(seed, variants, args.threads, args.draws, tuple(args.tilt_noise)), draws, times)
+            _collect(run_scene(seed, variants, args.threads, args.draws, tuple(args.tilt_noise), check), draws, times)
     rows = draws[0]
     print(f"\n{args.scenes} scenes (seeds {seeds[0]}..{seeds[-1]}), torch threads {args.threads}, "
           f"jobs {args.jobs}\n")
-    print_table({k: summarise(v) for k, v in rows.items()})
+    print_table({k: summarise(v) for k, v in rows.items() if v})
+    print_failures(rows)
     sane = [i for i, r in enumerate(rows["Stage I only"]) if r.get("pje_mm", np.inf) < 300]
     if sane:
         print(f"\nscenes whose Stage I body has PJE < 300 mm ({len(sane)} of {args.scenes}):")
         print_table({k: summarise([v[i] for i in sane]) for k, v in rows.items() if k in ("Stage I only", "full")})
     print("\ntime per stage (median s): " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in times.items()))
+    print(f"machine reference: one full Anny forward + backward {reference_ms:.1f} ms (median of 20); "
+          f"median reconstruction {np.median(times['total']):.2f} s = {1000 * np.median(times['total']) / reference_ms:.0f} "
+          "references")
     if args.draws > 1:
         print(f"\nspread over {args.draws} draws (lowest .. highest mean; Stage II lr_centre x (1 + 1e-5 k)):")
         cols = ("iou3d", "iou2d", "height_cm", "pje_mm", "pje_med", "pen<2cm")
