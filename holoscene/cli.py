@@ -163,8 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="holoscene", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("warmup", help="build the caches: the Anny body model and the template distance "
-                                      "grids (minutes the first time, seconds afterwards)")
+    p = sub.add_parser("warmup", help="build the caches: the Anny body model, the template distance grids "
+                                      "and their convex parts (minutes the first time, seconds afterwards)")
     p.set_defaults(func=_cmd_warmup)
     p = sub.add_parser("detect", help="built-in 2D detectors: an image -> a detections JSON file")
     p.add_argument("--image", required=True, help="JPEG/PNG/WebP/... photo")
