@@ -38,7 +38,7 @@ else
   step 4 "headless Chromium: not installed (needs root and apt-get; the browser tests will skip)"
 fi
 
-step 5 "caches: the Anny body model (about 4 min the first time on 2 cores, writes ~790 MB to ${ANNY_CACHE_DIR:-$HOME/.cache/anny}) and the 18 template distance grids, built alongside in parallel processes; seconds once cached"
+step 5 "caches: the Anny body model (about 4 min the first time on 2 cores, ~790 MB in ${ANNY_CACHE_DIR:-$HOME/.cache/anny}) with the 18 template distance grids built alongside in parallel processes, then the templates' convex parts for the physics check (about 2 min); seconds once cached"
 "$PY" -m holoscene.cli warmup
 
 MODELS_DIR=$("$PY" -c 'from holoscene.detect.models import models_dir; print(models_dir().resolve())')
