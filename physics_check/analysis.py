@@ -101,6 +101,38 @@ def floor_support_points(parts: tuple[np.ndarray, ...], floor_y: float, toleranc
     return verts[verts[:, 1] - floor_y <= tolerance_m]
 
 
+def resting_points(body_parts: tuple[np.ndarray, ...], support_parts: tuple[np.ndarray, ...],
+                   tolerance_m: float, normal_min: float) -> np.ndarray:
+    """(P, 3) y-up vertices of a body's convex parts that rest on top of another mesh's convex
+    parts: within ``tolerance_m`` outside a part (or inside it), nearest to a face whose outward
+    normal points up by at least ``normal_min``.
+
+    The same reason as :func:`floor_support_points`: MuJoCo reports a few contacts per pair of
+    convex parts, a patch of a seat, while a body sitting on it is held by all of it. The
+    distance is the largest signed plane distance of the part's faces (exact above a face, a
+    lower bound near an edge).
+    """
+    if not body_parts or not support_parts:
+        return np.zeros((0, 3))
+    pts = np.concatenate([np.asarray(p, np.float64).reshape(-1, 3) for p in body_parts])
+    keep = np.zeros(len(pts), dtype=bool)
+    for part in support_parts:
+        part = np.asarray(part, np.float64).reshape(-1, 3)
+        lo, hi = part.min(axis=0) - tolerance_m, part.max(axis=0) + tolerance_m
+        near = np.all((pts >= lo) & (pts <= hi), axis=1)
+        if not near.any():
+            continue
+        try:
+            eq = ConvexHull(part).equations  # (Q, 4): n . p + c <= 0 inside, |n| = 1
+        except (QhullError, ValueError):
+            continue
+        d = pts[near] @ eq[:, :3].T + eq[:, 3]  # (N, Q)
+        face = d.argmax(axis=1)
+        ok = (d.max(axis=1) <= tolerance_m) & (eq[face, 1] >= normal_min)
+        keep[np.flatnonzero(near)[ok]] = True
+    return pts[keep]
+
+
 def polygon_margin(points_2d: np.ndarray, query_2d: np.ndarray) -> tuple[float, float]:
     """Signed distance (m) of ``query_2d`` (2,) inside (+) / outside (-) the convex hull of
     (P, 2) ``points_2d``, and the hull's area (m^2). Fewer than 3 points or collinear points

@@ -177,6 +177,14 @@ def body_support(body: PreparedMesh, prepared: list[PreparedMesh], found: list[C
     if len(on_floor):
         pts = np.concatenate([pts, on_floor])
         supporters = sorted(set(supporters) | {FLOOR})
+    for other in prepared:
+        if other is body:
+            continue
+        resting = analysis.resting_points(body.decomposition.parts, other.decomposition.parts, tol,
+                                          config.support_normal_min)
+        if len(resting):
+            pts = np.concatenate([pts, resting])
+            supporters = sorted(set(supporters) | {other.mesh.name})
     model = build_model(sim_bodies(prepared, None, name, config), floor_y, sim_params(config))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)

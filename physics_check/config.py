@@ -27,7 +27,8 @@ class CheckConfig:
     implausible when the deepest pair exceeds ``max_penetration_mm``. Contacts count within
     ``contact_tolerance_mm``. Support: contact points whose normal toward the body is within
     ``acos(support_normal_min)`` of vertical, and the vertices of the body's convex parts within
-    ``contact_tolerance_mm`` of the floor, form the support polygon (MuJoCo reports only 3-4
+    ``contact_tolerance_mm`` of the floor or of an upward-facing face of another mesh's convex
+    part, form the support polygon (MuJoCo reports only 3-4
     contacts per part and plane, a patch of a flat sole: on standing ground-truth bodies whose
     rigid simulation stayed at rest, 0.2 mm drop, the contacts alone put the centre of mass
     86 mm outside). Stability (NOTES.md 5):

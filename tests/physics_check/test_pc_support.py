@@ -172,3 +172,16 @@ def test_support_polygon_is_the_outline_of_what_rests_on_the_floor(config):
     assert s.supporters == ["floor"]
     assert s.support_polygon_area_m2 == pytest.approx(0.24, rel=1e-3)
     assert s.com_margin_mm == pytest.approx(200.0, abs=1.0)  # half the short side
+
+
+def test_support_polygon_is_the_outline_of_what_rests_on_an_object(config):
+    # The slab on a 1 x 0.7 m table top 0.75 m high: held up by its underside over the top.
+    table = box("object:table", (1.0, 0.75, 0.7), (0.0, 0.375, 0.0))
+    unit = box("slab", (0.6, 0.1, 0.4), (0.1, 0.755 + 0.05, -0.1))
+    slab = SceneMesh("body", "body", unit.vertices, unit.faces, unit.transform)
+    report = check_scene(Scene((table, slab), 0.0), replace(config, simulate=False, body_decomposition="hull",
+                                                            object_decomposition="hull"))
+    s = report.support[0]
+    assert s.supporters == ["object:table"]
+    assert s.support_polygon_area_m2 == pytest.approx(0.24, rel=1e-3)
+    assert s.com_margin_mm == pytest.approx(200.0, abs=1.0)
