@@ -22,8 +22,8 @@ def _cmd_warmup(args: argparse.Namespace) -> int:
         print(f"  {what} ready ({done.seconds:.1f} s)", flush=True)
 
     result = warm_caches(on_done=show)
-    print(f"Anny body model and {result.grids} template distance grids ready ({result.grids_built} grids built "
-          f"in {result.processes or 1} process(es), {result.seconds:.1f} s)")
+    how = f"{result.grids_built} built in {result.processes} processes" if result.grids_built else "all cached"
+    print(f"Anny body model and {result.grids} template distance grids ready ({how}, {result.seconds:.1f} s)")
     from holoscene.pipeline import warm_physics_check
 
     count, seconds = warm_physics_check()

@@ -2,7 +2,7 @@
 # One-command set-up: installs holoscene with its extras into the current Python environment,
 # fetches the viewer's, the API page's and the detectors' assets, builds the body-model and
 # template caches, and reconstructs the bundled example. Safe to run again (every step is
-# cached); a fresh 2-core machine takes about 10 minutes, a second run under a minute.
+# cached); a fresh 2-core machine takes about 10 minutes, a second run a minute or two.
 #
 #   PYTHON=python3                 the interpreter to install into (a venv's python works too)
 #   ANNY_CACHE_DIR=...             where Anny writes its model cache (default ~/.cache/anny)
