@@ -249,7 +249,7 @@ def test_a_diverged_stage2_body_step_is_skipped_not_fatal(model, monkeypatch, ca
         raise FitError("stage pose: every start diverged (non-finite loss)")
 
     monkeypatch.setattr(FJ, "run_stage", diverge)
-    joint = replace(FAST.joint, outer_iterations=3, body_on_floor=False)
+    joint = replace(FAST.joint, outer_iterations=3, body_on_floor=False, settle=False)
     with caplog.at_level(logging.WARNING, logger="holoscene.fit_joint"):
         rec = reconstruct(load_detections(EXAMPLE), model, replace(FAST, joint=joint))
     assert np.array_equal(rec.bodies[0].vertices, rec.bodies_stage1[0].vertices)
