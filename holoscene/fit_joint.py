@@ -123,16 +123,20 @@ class JointFitConfig:
     foot_support: float = 1e6
     #: ... the seat region's lowest point on its seat (a seated body) ...
     seat_support: float = 1e6
+    #: a seated body's soles go on the floor too when, before the first round, they are this close
+    feet_down_m: float = 0.1
     support_target_m: float = 0.002
-    #: ... and the centre of mass over the centre of pressure of the support (m^2)
+    #: ... and the centre of mass ``balance_margin_m`` inside the support polygon of the points
+    #: within ``support_band_m`` of their surface (m^2)
     balance: float = 1e4
     support_band_m: float = 0.01
+    balance_margin_m: float = 0.02
     #: after the last round, rescale a body on its feet about the camera (the image unchanged)
     #: so that its lowest sole point is ``support_target_m`` above the floor
     settle: bool = True
     #: ... after a last body step of this many L-BFGS iterations (the physics terms converge
     #: slower than the alternation's short steps)
-    settle_iterations: int = 30
+    settle_iterations: int = 60
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -190,6 +194,7 @@ class _Body:
     normals: torch.Tensor | None = None
     diverged: int = 0  # body steps that ended non-finite and were skipped
     support: str = "feet"  # what carries the body: "feet" (the floor) or "seat" (an object)
+    feet_down: bool = True  # a seated body's feet reach the floor (their lowest point near it)
     subset_foot: torch.Tensor | None = None  # (S,) 0 left sole, 1 right sole, -1 neither
     subset_seat: torch.Tensor | None = None  # (S,) bool: seat and back of the thighs
     subset_volume: torch.Tensor | None = None  # (S,) lumped volume (m^3) for the centre of mass
@@ -243,7 +248,7 @@ def support_kind(body_mode: str, seat_distance_m: float, seat_height_m: float,
         else "feet"
 
 
-def _choose_support(body: _Body, state: SceneState, mode: str) -> None:
+def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitConfig) -> None:
     """Decide once, from the posed body and the scene before the first round, what carries it."""
     if body.subset_seat is None:
         return
@@ -261,14 +266,17 @@ def _choose_support(body: _Body, state: SceneState, mode: str) -> None:
                 dist = float(d[under].min())
         height = float(seat[:, 1].min() - state.floor_y)
     body.support = support_kind(mode, dist, height)
+    soles = verts[body.subset[body.subset_foot >= 0]]
+    body.feet_down = float(soles[:, 1].min() - state.floor_y) < config.feet_down_m
 
 
-def floor_depth_factor(sole_points_world: torch.Tensor, floor_y: float, lowest: int = 20) -> float:
+def floor_depth_factor(sole_points_world: torch.Tensor, floor_y: float, lowest: int = 20,
+                       target_m: float = 0.0) -> float:
     """How much farther (> 1) or nearer (< 1) the body must be for its soles to meet the floor.
 
     The support point is the mean of the ``lowest`` sole points; along its camera ray (the
-    camera sits at the world origin) it meets the floor y = ``floor_y`` at ``factor`` times its
-    distance.
+    camera sits at the world origin) it meets the height ``floor_y + target_m`` at ``factor``
+    times its distance.
 
     Args:
         sole_points_world: (S, 3) sole vertices (world frame, metres).
@@ -281,7 +289,7 @@ def floor_depth_factor(sole_points_world: torch.Tensor, floor_y: float, lowest: 
     low = pts[torch.argsort(pts[:, 1])[:lowest]].mean(dim=0)
     if float(low[1]) > -1e-3:
         return 1.0
-    return float(floor_y) / float(low[1])
+    return (float(floor_y) + target_m) / float(low[1])
 
 
 def _physics_summary(body: _Body, state: SceneState, config: JointFitConfig) -> dict[str, float]:
@@ -292,23 +300,21 @@ def _physics_summary(body: _Body, state: SceneState, config: JointFitConfig) -> 
     return {f"{k}_mm": round(1000 * math.sqrt(max(float(terms[k]), 0.0)), 2) for k in PHYSICS_TERMS if k in terms}
 
 
-def _settle_on_floor(body: _Body, floor_y: float, config: JointFitConfig) -> float:
-    """Rescale a body on its feet about the camera (its image unchanged) so that its lowest sole
-    vertex is ``support_target_m`` above the floor; returns the factor (bounded by
-    ``max_rescale``; 1.0 when the soles are not below the camera)."""
-    model = body.model
-    with torch.no_grad():
-        soles = model(body.params).vertices[0][model.region_vertex_ids("soles")].double() @ body.rot.double().T
-    total = 1.0
-    for _ in range(2):  # the rescale changes the shape a little too: a second pass lands it
+def _rescale_onto_floor(body: _Body, floor_y: float, config: JointFitConfig, lowest: int, target_m: float,
+                        passes: int) -> float:
+    """Rescale the body about the camera (its image unchanged, :func:`rescale_body`) so that the
+    mean of its ``lowest`` sole vertices is ``target_m`` above the floor (:func:`floor_depth_factor`);
+    ``passes`` > 1 repeats it (the rescale changes the shape a little too). Returns the total
+    factor, bounded by ``max_rescale``."""
+    model, total = body.model, 1.0
+    for _ in range(passes):
         with torch.no_grad():
-            soles = model(body.params).vertices[0][model.region_vertex_ids("soles")].double() @ body.rot.double().T
-        low = float(soles[:, 1].min())
-        if low > -1e-3:
-            break
-        factor = (floor_y + config.support_target_m) / low
+            soles = model(body.params).vertices[0][model.region_vertex_ids("soles")] @ body.rot.T
+        factor = floor_depth_factor(soles, floor_y, lowest, target_m)
         bound = config.max_rescale - abs(math.log(total))
         factor = math.exp(max(-bound, min(bound, math.log(factor))))
+        if factor == 1.0:
+            break
         body.params = rescale_body(model, body.params, factor)
         total *= factor
     return total
@@ -369,6 +375,8 @@ def _physics_terms(verts_world: torch.Tensor, floor_y: torch.Tensor, body: _Body
     soles = body.foot >= 0
     if body.support == "seat" and seat_distance is not None:
         out["seat_support"] = LP.support_gap(seat_distance[body.seat], config.support_target_m)
+        if body.feet_down:  # the feet rest on the floor too
+            out["foot_support"] = LP.support_gap(heights[soles], config.support_target_m)
         points = soles | body.seat
         support_heights = torch.where(body.seat, seat_distance, heights)[points]
     else:
@@ -378,7 +386,7 @@ def _physics_terms(verts_world: torch.Tensor, floor_y: torch.Tensor, body: _Body
     if config.balance and bool(points.any()):
         com = LP.centre_of_mass(verts_world, body.volume, body.count)
         out["balance"] = LP.balance(com[[0, 2]], verts_world[points][:, [0, 2]], support_heights,
-                                    config.support_band_m)
+                                    config.support_band_m, config.balance_margin_m)
     return out
 
 
@@ -472,14 +480,9 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
         b = _make_body(model, fit.params.detach(), terms, rot, config)
         if config.body_on_floor:
-            with torch.no_grad():
-                soles = model(b.params).vertices[0][model.region_vertex_ids("soles")] @ rot.T
-            factor = floor_depth_factor(soles, float(state.floor_y))
-            factor = math.exp(max(-config.max_rescale, min(config.max_rescale, math.log(factor))))
-            b.params = rescale_body(model, b.params, factor)
-            rescale = factor
-            logger.debug("stage II: body rescaled by %.3f to stand on the floor", factor)
-        _choose_support(b, state, fit.mode)
+            rescale = _rescale_onto_floor(b, float(state.floor_y), config, lowest=20, target_m=0.0, passes=1)
+            logger.debug("stage II: body rescaled by %.3f to stand on the floor", rescale)
+        _choose_support(b, state, fit.mode, config)
     leaves = [state.centre, state.log_size, state.floor_y]
     state.on_floor = config.objects_on_floor
     for p in leaves:
@@ -509,7 +512,8 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         evaluations += _body_step(b, state, replace(config, body_iterations=config.settle_iterations))
         body_s += time.perf_counter() - t
     if b is not None and config.settle and b.support == "feet":
-        settle = _settle_on_floor(b, float(state.floor_y), config)
+        settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=config.support_target_m,
+                                     passes=2)
     physics = {} if b is None or b.volume is None else _physics_summary(b, state, config)
     log = {"seconds": time.perf_counter() - t0, "body_seconds": body_s, "scene_seconds": scene_s,
            "body_evaluations": evaluations, "body_rescale": rescale, "settle_rescale": settle,

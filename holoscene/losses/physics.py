@@ -32,27 +32,28 @@ def below_surface(heights: torch.Tensor, tolerance_m: float = 0.003) -> torch.Te
     return (torch.relu(-heights - tolerance_m) ** 2).sum()
 
 
-def soft_min(values: torch.Tensor, temperature: float) -> torch.Tensor:
-    """-t log(mean(exp(-values / t))) over (P,) values: the minimum, smoothed on the scale ``t``
-    (at most ``t log P`` above the true minimum; equal to it for one value)."""
+def lowest_mean(values: torch.Tensor, count: int) -> torch.Tensor:
+    """The mean of the ``count`` lowest of (P,) values (all of them when P <= count): the lowest
+    value, smoothed over its neighbours so that the gradient does not jump between vertices; on a
+    flat region resting on its surface it equals the minimum."""
     if values.dim() != 1 or values.numel() == 0:
         raise ValueError(f"values must be a non-empty (P,) tensor, got {tuple(values.shape)}")
-    n = torch.tensor(float(values.numel()), dtype=values.dtype)
-    return -temperature * (torch.logsumexp(-values / temperature, dim=0) - torch.log(n))
+    return torch.topk(values, min(count, values.numel()), largest=False).values.mean()
 
 
-def support_gap(heights: torch.Tensor, target_m: float = 0.002, temperature_m: float = 0.002) -> torch.Tensor:
+def support_gap(heights: torch.Tensor, target_m: float = 0.002, count: int = 5) -> torch.Tensor:
     """(lowest height - target)^2 of a support region (m^2): the region rests on its surface.
 
-    The lowest height is a soft minimum (:func:`soft_min`) so that the gradient spreads over the
-    few lowest points rather than jumping between them.
+    The lowest height is the mean of the ``count`` lowest (:func:`lowest_mean`). (A soft minimum
+    over the whole region sat up to t log P above the minimum: with P = 100 sole vertices and
+    t = 2 mm, 9 mm, so that its target put the soles 3-8 mm into the floor.)
 
     Args:
         heights: (P,) heights of the region's points above their supporting surface (metres).
-        target_m: where the lowest point should be (a contact within the check's tolerance).
-        temperature_m: the soft minimum's scale.
+        target_m: where the lowest points should be (a contact within the check's tolerance).
+        count: how many of the lowest points stand for the region's bottom.
     """
-    return (soft_min(heights, temperature_m) - target_m) ** 2
+    return (lowest_mean(heights, count) - target_m) ** 2
 
 
 def lumped_vertex_volumes(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -112,26 +113,54 @@ def centre_of_pressure(points_xz: torch.Tensor, heights: torch.Tensor, band_m: f
                        temperature_m: float = 0.004) -> torch.Tensor:
     """(2,) the soft-contact-weighted mean of support points on the floor plane (IPMAN's
     pressure): weight sigmoid((band - height) / t), so points within ``band_m`` of their surface
-    carry the load. It is a convex combination of the points, so it lies inside their hull.
+    carry the load. It is a convex combination of the points, so it lies inside their hull. The
+    gradient flows through the points, not the weights.
 
     Args:
         points_xz: (P, 2) floor-plane coordinates (world x, z) of the candidate support points.
         heights: (P,) their heights above their supporting surface (metres).
     """
     _check_points("points_xz", points_xz, 2)
-    w = torch.sigmoid((band_m - heights) / temperature_m)
+    # the weights are constants: a term through them would rather lift a foot off the floor (to
+    # move the pressure under the centre of mass) than move the centre of mass over the feet
+    w = torch.sigmoid((band_m - heights.detach()) / temperature_m)
     return (w[:, None] * points_xz).sum(dim=0) / w.sum().clamp(min=1e-9)
 
 
 def balance(com_xz: torch.Tensor, points_xz: torch.Tensor, heights: torch.Tensor, band_m: float = 0.01,
-            temperature_m: float = 0.004) -> torch.Tensor:
-    """Static balance (m^2): squared floor-plane distance from the centre of mass's projection
-    (2,) to the centre of pressure of the support points (:func:`centre_of_pressure`).
+            margin_m: float = 0.02, temperature_m: float = 0.004) -> torch.Tensor:
+    """Static balance (m^2): how far the floor projection of the centre of mass (2,) is from
+    lying ``margin_m`` inside the support polygon, the convex hull of the points within
+    ``band_m`` of their surface: sum over the hull's edges of relu(margin - inside distance)^2.
 
-    Zero when the centre of mass is over the middle of the support; the centre of pressure is
-    inside the support polygon, so a small value means the centre of mass is inside it too.
+    Which points are in the band, and which of them are hull corners, is decided on the values
+    (no gradient); the corners' positions and the centre of mass carry the gradient, so moving
+    the whole body moves the polygon with it. Fewer than three corners (one contact, a line):
+    the squared distance to the centre of pressure (:func:`centre_of_pressure`, IPMAN's term).
+    (The centre of pressure alone was the first choice: with one sole 2 mm and the other 7 mm
+    above the floor it sat 16 cm toward the lower foot, and the term lifted the other.)
     """
     if com_xz.shape != (2,):
         raise ValueError(f"com_xz must be (2,), got {tuple(com_xz.shape)}")
-    cop = centre_of_pressure(points_xz, heights, band_m, temperature_m)
-    return ((com_xz - cop) ** 2).sum()
+    _check_points("points_xz", points_xz, 2)
+    inside = torch.nonzero(heights.detach() <= band_m).squeeze(1)
+    corners = _hull_corners(points_xz[inside].detach()) if inside.numel() >= 3 else None
+    if corners is None:
+        cop = centre_of_pressure(points_xz, heights, band_m, temperature_m)
+        return ((com_xz - cop) ** 2).sum()
+    p = points_xz[inside[corners]]  # (C, 2) counter-clockwise
+    edge = torch.roll(p, -1, dims=0) - p
+    rel = com_xz[None] - p
+    dist = (edge[:, 0] * rel[:, 1] - edge[:, 1] * rel[:, 0]) / edge.norm(dim=1).clamp(min=1e-9)
+    return (torch.relu(margin_m - dist) ** 2).sum()
+
+
+def _hull_corners(points_xz: torch.Tensor):
+    """Indices of the 2D convex hull's corners, counter-clockwise, or None when degenerate."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points_xz.double().numpy())
+    except (QhullError, ValueError):
+        return None
+    return torch.as_tensor(hull.vertices, dtype=torch.long)

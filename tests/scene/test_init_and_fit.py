@@ -235,3 +235,15 @@ def test_floor_depth_factor_meets_the_floor_along_the_ray():
     assert factor == pytest.approx(1.25)
     assert float((soles[:20] * factor)[:, 1].mean()) == pytest.approx(-1.5)
     assert floor_depth_factor(torch.tensor([[0.0, 0.2, 2.0]]), floor_y=-1.5) == 1.0  # not below the camera
+
+
+def test_support_kind_needs_a_sitting_pose_and_an_object_under_the_seat():
+    from holoscene.fit_joint import support_kind
+
+    assert support_kind("sitting", 0.03, 0.45) == "seat"
+    assert support_kind("sitting+reach_left", 0.03, 0.45) == "seat"
+    assert support_kind("standing", 0.03, 0.45) == "feet"  # beside a chair, not on it
+    assert support_kind("sitting", math.inf, 0.45) == "feet"  # nothing under the seat (a missed chair)
+    assert support_kind("sitting", 0.4, 0.45) == "feet"  # far above anything
+    assert support_kind("crouching", 0.03, 0.1) == "feet"
+    assert support_kind("sitting", 0.03, 0.1) == "feet"  # sitting on the floor

@@ -44,12 +44,10 @@ def test_centre_of_mass_on_a_subsample_of_a_fine_mesh():
     assert np.linalg.norm(approx - exact) < 0.002 < np.linalg.norm(naive - exact)
 
 
-def test_soft_min_bounds_and_below_surface():
+def test_lowest_mean_and_below_surface():
     h = torch.tensor([0.05, 0.01, 0.2, 0.011], dtype=torch.float64)
-    t = 0.002
-    s = float(LP.soft_min(h, t))
-    assert 0.01 <= s <= 0.01 + t * math.log(4)
-    assert float(LP.soft_min(h[1:2], t)) == pytest.approx(0.01)
+    assert float(LP.lowest_mean(h, 2)) == pytest.approx(0.0105)
+    assert float(LP.lowest_mean(h, 10)) == pytest.approx(float(h.mean()))
     depth = torch.tensor([-0.05, -0.002, 0.3], dtype=torch.float64)
     assert float(LP.below_surface(depth, 0.003)) == pytest.approx(0.047**2)
     with pytest.raises(ValueError, match=r"heights must be \(P,\)"):
@@ -57,34 +55,54 @@ def test_soft_min_bounds_and_below_surface():
 
 
 def test_support_gap_pulls_a_floating_region_down():
-    h = torch.tensor([0.04, 0.05, 0.06], dtype=torch.float64, requires_grad=True)
-    loss = LP.support_gap(h, target_m=0.002, temperature_m=0.002)
+    h = torch.tensor([0.04, 0.05, 0.06, 0.30], dtype=torch.float64, requires_grad=True)
+    loss = LP.support_gap(h, target_m=0.002, count=3)
     loss.backward()
-    assert float(loss.detach()) == pytest.approx((float(LP.soft_min(h.detach(), 0.002)) - 0.002) ** 2)
-    assert float(h.grad[0]) > 0 and float(h.grad[0]) > 10 * float(h.grad[2])  # the lowest point moves most
+    assert float(loss.detach()) == pytest.approx((0.05 - 0.002) ** 2)
+    # the three lowest points move down together, the raised one not at all
+    assert float(h.grad[0]) == pytest.approx(float(h.grad[2])) and float(h.grad[0]) > 0
+    assert float(h.grad[3]) == 0.0
+    flat = torch.tensor([0.002] * 8 + [0.1], dtype=torch.float64)
+    assert float(LP.support_gap(flat, 0.002)) == 0.0  # a flat sole on its target costs nothing
 
 
-def _balance_reference(com, pts, heights, band, t):
-    w = [1.0 / (1.0 + math.exp(-(band - h) / t)) for h in heights]
-    cop = [sum(wi * p[k] for wi, p in zip(w, pts)) / sum(w) for k in range(2)]
-    return (com[0] - cop[0]) ** 2 + (com[1] - cop[1]) ** 2
+def _balance_reference(com, corners_ccw, margin):
+    total = 0.0
+    for i, (ax, az) in enumerate(corners_ccw):
+        bx, bz = corners_ccw[(i + 1) % len(corners_ccw)]
+        ex, ez = bx - ax, bz - az
+        inside = (ex * (com[1] - az) - ez * (com[0] - ax)) / math.hypot(ex, ez)
+        total += max(margin - inside, 0.0) ** 2
+    return total
 
 
-def test_balance_matches_a_loop_reference_with_its_gradient():
-    rng = np.random.default_rng(3)
-    pts = torch.tensor(rng.uniform(-0.2, 0.2, (12, 2)), dtype=torch.float64, requires_grad=True)
-    heights = torch.tensor(rng.uniform(-0.005, 0.04, 12), dtype=torch.float64, requires_grad=True)
-    com = torch.tensor([0.15, -0.1], dtype=torch.float64, requires_grad=True)
-    value = LP.balance(com, pts, heights, 0.01, 0.004)
-    ref = _balance_reference(com.tolist(), pts.tolist(), heights.tolist(), 0.01, 0.004)
-    assert float(value.detach()) == pytest.approx(ref, rel=1e-12)
-    assert torch.autograd.gradcheck(lambda c, p, h: LP.balance(c, p, h, 0.01, 0.004), (com, pts, heights))
+def test_balance_is_the_hinge_on_the_support_polygon_with_its_gradient():
+    # a trapezoid of contacts (counter-clockwise), two inner points and a raised hand
+    pts = torch.tensor([[-0.1, -0.1], [0.1, -0.12], [0.12, 0.15], [-0.08, 0.16], [0.0, 0.0], [0.05, 0.05],
+                        [0.6, 0.4]], dtype=torch.float64, requires_grad=True)
+    heights = torch.tensor([0.0, 0.004, 0.009, 0.001, 0.0, 0.002, 0.5], dtype=torch.float64)
+    for com_xz in ([0.11, 0.0], [0.3, -0.2], [0.0, 0.02]):
+        com = torch.tensor(com_xz, dtype=torch.float64, requires_grad=True)
+        value = LP.balance(com, pts, heights, 0.01, 0.02)
+        ref = _balance_reference(com_xz, pts.detach()[:4].tolist(), 0.02)
+        assert float(value.detach()) == pytest.approx(ref, rel=1e-10, abs=1e-15)
+    assert float(value.detach()) == 0.0  # well inside
+    com = torch.tensor([0.3, -0.2], dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda c, p: LP.balance(c, p, heights, 0.01, 0.02), (com, pts))
+    # moving the body as a whole (the centre of mass and its contacts) changes nothing
+    shift = torch.zeros(2, dtype=torch.float64, requires_grad=True)
+    LP.balance(com + shift, pts + shift, heights, 0.01, 0.02).backward()
+    assert float(shift.grad.abs().max()) < 1e-12
 
 
-def test_balance_is_zero_over_the_support_and_ignores_points_in_the_air():
+def test_balance_ignores_points_in_the_air_and_falls_back_to_the_pressure():
     feet = torch.tensor([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.15], [-0.1, 0.15], [2.0, 2.0]], dtype=torch.float64)
-    heights = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.3], dtype=torch.float64)  # the last one is a raised hand
+    heights = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.3], dtype=torch.float64)
     centre = torch.tensor([0.0, 0.025], dtype=torch.float64)
-    assert float(LP.balance(centre, feet, heights)) < 1e-10
+    assert float(LP.balance(centre, feet, heights)) == 0.0
     assert float(LP.balance(centre + torch.tensor([0.2, 0.0], dtype=torch.float64), feet, heights)) == \
-        pytest.approx(0.04, rel=1e-6)
+        pytest.approx((0.02 + 0.1) ** 2)
+    # two contacts only (a line): the distance to their centre of pressure
+    two = torch.tensor([0.0, 0.0, 0.5, 0.5, 0.5], dtype=torch.float64)
+    cop = LP.centre_of_pressure(feet, two)
+    assert float(LP.balance(centre, feet, two)) == pytest.approx(float(((centre - cop) ** 2).sum()))
