@@ -52,7 +52,7 @@ class SynthSceneConfig:
     box_jitter: float = 0.03                      #: box corner noise, fraction of the box side
     drop_box_probability: float = 0.2             #: chance that one box is missing
     keypoint_noise_px: float = 3.0
-    max_gt_penetration_m: float = 0.02
+    max_gt_penetration_m: float = 0.01  #: exact mesh depth; the check sees convex parts, a few mm more
     attempts: int = 40
 
 
