@@ -175,7 +175,7 @@ def anny_reference_ms(model, repeats: int = 20) -> float:
 
 
 def summarise(rows: list[dict]) -> dict:
-    keys = [k for k in rows[0].keys() if k != "failures"]
+    keys = [k for k in rows[0].keys() if k not in ("failures", "stratum")]
     s = {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
     if "check_s" in keys:
         s["check_s"] = float(np.median([r["check_s"] for r in rows]))
@@ -257,6 +257,21 @@ def measured_tilt(scene, noise_deg: float) -> CameraTilt:
                       max(float(np.radians(noise_deg)), 1e-4))
 
 
+def print_strata(results: dict[str, list[dict]]) -> None:
+    """Per row: the check's pass rate (%) in each interaction stratum and overall."""
+    rows = {k: v for k, v in results.items() if v and "check_pass" in v[0] and "stratum" in v[0]}
+    if not rows:
+        return
+    strata = sorted({r["stratum"] for v in rows.values() for r in v})
+    width = max([24] + [len(name) + 1 for name in rows])
+    print("\nphysics check pass rate (%) per stratum (scenes)")
+    counts = {st: sum(r["stratum"] == st for r in next(iter(rows.values()))) for st in strata}
+    print(f"{'row':{width}s}" + "".join(f"{f'{st} ({counts[st]})':>20s}" for st in strata) + f"{'all':>10s}")
+    for name, v in rows.items():
+        cells = [np.mean([r["check_pass"] for r in v if r["stratum"] == st]) for st in strata]
+        print(f"{name:{width}s}" + "".join(f"{c:20.1f}" for c in cells) + f"{np.mean([r['check_pass'] for r in v]):10.1f}")
+
+
 def print_failures(results: dict[str, list[dict]]) -> None:
     """Per row: how many scenes fail for each class of reason (a scene may fail for several)."""
     classes = [*HARD_FAILURES, "object-floor penetration", *SOFT_FAILURES]
@@ -283,6 +298,7 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
     check_config = physics_check.CheckConfig()
 
     def with_check(row: dict, snap, body, templates) -> dict:
+        row["stratum"] = scene.interaction
         if check:
             verts = None if body is None else body.vertices
             row.update(check_metrics(physics_scene(snap, verts, templates, model.faces.numpy()), check_config))
@@ -313,6 +329,7 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
                     gt, gt_templates = gt_snapshot(scene)
                     rows["ground truth"] = check_metrics(physics_scene(gt, scene.body_vertices_cam, gt_templates,
                                                                        model.faces.numpy()), check_config)
+                    rows["ground truth"]["stratum"] = scene.interaction
                 if draw == 0:
                     # CPU seconds beside wall seconds: on a shared host the wall clock also counts
                     # the neighbours (one thread: CPU time is the work itself)
@@ -397,6 +414,7 @@ def main() -> int:
           f"jobs {args.jobs}\n")
     print_table({k: summarise(v) for k, v in rows.items() if v})
     print_failures(rows)
+    print_strata(rows)
     sane = [i for i, r in enumerate(rows["Stage I only"]) if r.get("pje_mm", np.inf) < 300]
     if sane:
         print(f"\nscenes whose Stage I body has PJE < 300 mm ({len(sane)} of {args.scenes}):")
