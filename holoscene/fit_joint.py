@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import weakref
 from dataclasses import asdict, dataclass, replace
 
 import torch
@@ -199,6 +200,7 @@ class _Body:
     subset_seat: torch.Tensor | None = None  # (S,) bool: seat and back of the thighs
     subset_volume: torch.Tensor | None = None  # (S,) lumped volume (m^3) for the centre of mass
     subset_count: torch.Tensor | None = None  # (S,) vertices each subset vertex stands for
+    near: torch.Tensor | None = None  # (len(ids),) bool: within ``active_distance_m`` of an object
     foot: torch.Tensor | None = None  # the subset's arrays restricted to ``ids`` (see _refresh)
     seat: torch.Tensor | None = None
     volume: torch.Tensor | None = None
@@ -219,11 +221,26 @@ def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torc
         with torch.no_grad():
             out = model(params)
             verts = out.vertices[0].double() @ rot.double().T
-        body.subset_volume, body.subset_count = LP.sample_weights(verts, model.faces, subset)
+        body.subset_volume, body.subset_count = LP.sample_weights(verts, model.faces, subset,
+                                                                  _nearest_sample(model, verts, subset))
         body.subset_foot = _sole_sides(model, out, subset)
         seat = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
         body.subset_seat = torch.isin(subset, seat)
     return body
+
+
+#: per body model: (subset, each vertex's nearest subset vertex), from the first pose seen. The
+#: search over (vertices x subset) took 1-1.5 s a reconstruction; any assignment keeps the
+#: lumped volumes' sums exact, and the first pose's stays local in the next.
+_NEAREST: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _nearest_sample(model: BodyModel, verts: torch.Tensor, subset: torch.Tensor) -> torch.Tensor:
+    cached = _NEAREST.get(model)
+    if cached is None or not torch.equal(cached[0], subset):
+        cached = (subset.clone(), LP.nearest_sample(verts, subset))
+        _NEAREST[model] = cached
+    return cached[1]
 
 
 def _sole_sides(model: BodyModel, out: BodyOutput, subset: torch.Tensor) -> torch.Tensor:
@@ -266,6 +283,8 @@ def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitC
                 dist = float(d[under].min())
         height = float(seat[:, 1].min() - state.floor_y)
     body.support = support_kind(mode, dist, height)
+    logger.debug("stage II: pose %s, seat %.3f m from the object under it, %.3f m above the floor: support %s",
+                 mode, dist, height, body.support)
     soles = verts[body.subset[body.subset_foot >= 0]]
     body.feet_down = float(soles[:, 1].min() - state.floor_y) < config.feet_down_m
 
@@ -331,13 +350,16 @@ def _refresh(body: _Body, state: SceneState, config: JointFitConfig) -> None:
         sub = verts[body.subset]
         keep = torch.zeros(len(body.subset), dtype=torch.bool)
         keep[torch.argsort(sub[:, 1])[:config.lowest_vertices]] = True
+        near = torch.zeros(len(body.subset), dtype=torch.bool)
         if state.num_objects:
             dist, _ = sdf_and_normal_to_boxes(sub, state.grids, state.half_extent, state.box_centre(), state.size(),
                                               state.yaw)
-            keep |= dist.min(dim=0).values < config.active_distance_m  # near, or inside at any depth
+            near = dist.min(dim=0).values < config.active_distance_m  # near, or inside at any depth
+            keep |= near
         if body.subset_volume is not None:
             keep[:] = True  # the centre of mass and the support need the whole subset
     body.ids = body.subset[keep]
+    body.near = near[keep]
     body.normals = normals[keep]
     body.is_contact = body.subset_contact[keep]
     if body.subset_volume is not None:
@@ -403,8 +425,12 @@ def _scene_contact_terms(state: SceneState, verts_world: torch.Tensor, body: _Bo
         out["body_penetration"] = config.vertex_stride * LJ.penetration_from_sdf(dist)
         if config.object_in_body:
             surface = place_points(state.surface, centre, size, state.yaw)
+            # the vertices near an object only: the others are farther than any overlap this
+            # round (see _refresh), and the (points x vertices) nearest-vertex search was a
+            # quarter of Stage II's time over the whole subset
+            near = body.near if body.near is not None and body.near.shape[0] == verts_world.shape[0] else slice(None)
             out["body_penetration"] = out["body_penetration"] + LJ.object_in_body(
-                surface, verts_world, body.normals)
+                surface, verts_world[near], body.normals[near])
     return out
 
 

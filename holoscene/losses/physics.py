@@ -89,20 +89,35 @@ def centre_of_mass(vertices: torch.Tensor, volumes: torch.Tensor, counts: torch.
     return 0.25 * mean + 0.75 * weighted
 
 
-def sample_weights(vertices: torch.Tensor, faces: torch.Tensor,
-                   sample_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def nearest_sample(vertices: torch.Tensor, sample_ids: torch.Tensor, chunk: int = 4096) -> torch.Tensor:
+    """(V,) long: for every vertex of a (V, 3) mesh the position in ``sample_ids`` (S,) of its
+    nearest sample (Euclidean, in this pose; float32, in chunks of ``chunk`` vertices)."""
+    _check_points("vertices", vertices, 3)
+    pts = vertices.detach().float()
+    samples = pts[sample_ids]
+    return torch.cat([torch.cdist(pts[i:i + chunk], samples).argmin(dim=1) for i in range(0, pts.shape[0], chunk)])
+
+
+def sample_weights(vertices: torch.Tensor, faces: torch.Tensor, sample_ids: torch.Tensor,
+                   nearest: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """The lumped volumes and vertex counts of a closed mesh gathered at a subsample of its
-    vertices: every vertex gives both to its nearest sample (in this pose), so that
-    :func:`centre_of_mass` on the samples alone estimates the whole solid's.
+    vertices: every vertex gives both to its nearest sample, so that :func:`centre_of_mass` on
+    the samples alone estimates the whole solid's.
 
     Args:
         vertices: (V, 3) the full mesh (metres). faces: (F, 3). sample_ids: (S,) long.
+        nearest: (V,) each vertex's sample (:func:`nearest_sample`), e.g. computed once in
+            another pose of the same mesh (any assignment keeps the sums exact); None: in this
+            pose.
 
     Returns:
         (S,) volumes (m^3, summing to the mesh's volume) and (S,) counts (summing to V).
     """
     volumes = lumped_vertex_volumes(vertices, faces)
-    nearest = torch.cdist(vertices, vertices[sample_ids]).argmin(dim=1)  # (V,)
+    if nearest is None:
+        nearest = nearest_sample(vertices, sample_ids)
+    elif nearest.shape != vertices.shape[:1]:
+        raise ValueError(f"nearest must be ({vertices.shape[0]},), got {tuple(nearest.shape)}")
     s = sample_ids.shape[0]
     gathered = torch.zeros(s, dtype=vertices.dtype).index_add_(0, nearest, volumes)
     counts = torch.zeros(s, dtype=vertices.dtype).index_add_(0, nearest, torch.ones_like(volumes))
