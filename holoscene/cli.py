@@ -159,6 +159,36 @@ def check_summary(report: dict) -> str:
     return f"physics check: implausible: {first} ({depth}{more})"
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    """Many inputs on Ray (``holoscene.batch``): exit 0 when every input is done, 1 when some
+    failed (see summary.jsonl), 2 when the run cannot go on, 130 on Ctrl-C."""
+    from holoscene.batch import BatchConfig, BatchInterrupted, progress_line, run_batch
+    from holoscene.console import STDERR_LINE
+
+    config = BatchConfig(check=not args.no_check, stage2=not args.stage1_only, mesh_library=args.mesh_library,
+                         retry_failed=args.retry_failed, workers=args.workers, ray_address=args.ray_address)
+    shown = [None]
+
+    def show(progress) -> None:  # redrawn when a count changes, not on every poll
+        counts = (progress.done, progress.failed, progress.running, progress.skipped)
+        if counts != shown[0]:
+            shown[0] = counts
+            STDERR_LINE.draw(f"{progress_line(progress):<110}")
+
+    try:
+        report = run_batch(args.inputs, Path(args.out), config, show)
+    except (BatchInterrupted, KeyboardInterrupt) as exc:
+        STDERR_LINE.end()
+        print(f"error: {exc or 'interrupted'}", file=sys.stderr)
+        return 130
+    finally:
+        STDERR_LINE.end()
+    print(f"{report.done} done, {report.failed} failed, {report.skipped_complete} complete before, "
+          f"{report.kept_failed} failed before (--retry-failed runs them) in {report.seconds:.1f} s on "
+          f"{report.workers} worker(s); summary: {Path(args.out) / 'summary.jsonl'}")
+    return 1 if report.failed or report.kept_failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="holoscene", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -195,6 +225,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesh-library", help="folder of <category>/*.obj|ply|glb meshes replacing the templates")
     p.add_argument("--smplx-model", metavar="FILE", help=_SMPLX_HELP)
     p.set_defaults(func=_cmd_reconstruct)
+
+    p = sub.add_parser("batch", help="reconstruct many inputs on Ray (folders or JSON-lines manifests; "
+                                     "pip install -e '.[batch]'; see README 'Batch runs on Ray')")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="a folder (its images and detections JSON; the same stem is one input) or a "
+                        "JSON-lines manifest of {id, image, detections, options}")
+    p.add_argument("--out", required=True, help="output folder: DIR/<id>/ per input and DIR/summary.jsonl")
+    p.add_argument("--workers", type=int, help="Ray actors, one CPU each (default: the CPUs of this machine, "
+                                               "or of the cluster with --ray-address)")
+    p.add_argument("--ray-address", metavar="ADDR", help="join a running Ray cluster (default: RAY_ADDRESS; "
+                                                         "without either, an embedded Ray is started and stopped)")
+    p.add_argument("--retry-failed", action="store_true", help="run again the inputs that failed before")
+    p.add_argument("--no-check", action="store_true", help="skip the physics check (report.json)")
+    p.add_argument("--stage1-only", action="store_true", help="skip the joint Stage II")
+    p.add_argument("--mesh-library", help="folder of <category>/*.obj|ply|glb meshes replacing the templates "
+                                          "(every node must see it)")
+    p.set_defaults(func=_cmd_batch)
     return parser
 
 

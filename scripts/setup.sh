@@ -20,8 +20,8 @@ step() { echo "[setup] $1/$STEPS $2 (at ${SECONDS} s)"; }
 step 1 "CPU build of torch (pinned: a bare 'torch' can pull a multi-GB CUDA build)"
 "$PY" -m pip install --quiet torch==2.13.0
 
-step 2 "holoscene with extras [dev,smplx,detect], editable"
-"$PY" -m pip install --quiet -e ".[dev,smplx,detect]"
+step 2 "holoscene with extras [dev,smplx,detect,batch], editable"
+"$PY" -m pip install --quiet -e ".[dev,smplx,detect,batch]"
 
 step 3 "three.js (the viewer) and Swagger UI (the /docs page) from npm: pinned, checksummed, cached"
 bash scripts/fetch_three.sh

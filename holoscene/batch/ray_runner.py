@@ -1,0 +1,222 @@
+"""The Ray side of a batch: connect (or start an embedded Ray), one actor per worker, a queue.
+
+The only module of holoscene that imports Ray (the ``[batch]`` extra). Each worker is an actor
+with one CPU that loads the body model, the built-in templates and (when installed) the
+detectors once, then reconstructs input after input (:func:`holoscene.batch.results.run_input`);
+an input goes to whichever actor frees up first.
+
+A worker that dies (killed, out of memory, its node lost) is restarted by Ray up to
+``max_restarts`` times; the input it held goes back to the front of the queue unless its folder
+turned out complete (it died after the rename), so an input is never lost and never recorded
+twice. An input started ``max_attempts`` times without finishing is failed as ``worker_lost``.
+
+Network: with no address, the embedded Ray binds to 127.0.0.1 only (nothing off this machine
+can reach it); a loopback ``--ray-address`` is kept on loopback too. Ray's usage statistics are
+off unless the caller's environment turns them on.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import os
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+
+from holoscene.batch.errors import BatchError, BatchInterrupted, RayUnavailableError
+from holoscene.batch.inputs import BatchInput
+from holoscene.batch.results import (
+    BatchConfig,
+    ErrorInfo,
+    Outcome,
+    error_info,
+    is_complete,
+    outcome_of_folder,
+    run_input,
+)
+from holoscene.errors import HolosceneError
+
+logger = logging.getLogger(__name__)
+
+#: Ray reads it once, at import: "0" keeps a node's address on loopback (Ray otherwise replaces
+#: 127.0.0.1 by the machine's routable address, ray._private.services.resolve_ip_for_localhost).
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+POLL_S = 0.5
+RESTART_POLL_S = 1.0
+
+
+def is_loopback_address(address: str) -> bool:
+    """Whether a Ray address ``host:port`` (or ``ray://host:port``) names this machine's loopback."""
+    host = address.split("://", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _prepare_environment(address: str | None) -> None:
+    """Environment for Ray before it is imported: no usage statistics, loopback when local."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if address is None or is_loopback_address(address):
+        os.environ.setdefault(LOOPBACK_ENV, "0")
+        constants = sys.modules.get("ray._private.ray_constants")
+        if constants is not None and os.environ[LOOPBACK_ENV] == "0":  # imported before us
+            constants.ENABLE_RAY_CLUSTER = False
+
+
+def connect(config: BatchConfig) -> tuple[object, bool, int]:
+    """Join ``config.ray_address`` (or ``RAY_ADDRESS``), or start an embedded Ray.
+
+    Returns:
+        (the ray module, whether this call started Ray and so must stop it, the CPUs available).
+    """
+    address = config.ray_address or os.environ.get("RAY_ADDRESS") or None
+    _prepare_environment(address)
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailableError("Ray is not installed: pip install -e '.[batch]'") from None
+    if ray.is_initialized():  # a caller's own Ray (a benchmark, a notebook): used as it is
+        return ray, False, int(ray.cluster_resources().get("CPU", 1))
+    quiet = {"logging_level": logging.WARNING, "log_to_driver": logger.isEnabledFor(logging.DEBUG)}
+    try:
+        if address is not None:
+            ray.init(address=address, **quiet)
+        else:
+            ray.init(num_cpus=config.workers or os.cpu_count() or 1, include_dashboard=False, **quiet)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        where = f"the Ray cluster at {address}" if address else "an embedded Ray"
+        raise RayUnavailableError(f"cannot start or join {where}: {exc}") from None
+    return ray, True, int(ray.cluster_resources().get("CPU", 1))
+
+
+def _warm() -> None:
+    """Load what every input needs, once per worker process."""
+    from holoscene import pipeline
+    from holoscene.errors import ModelUnavailableError
+    from holoscene.scene.templates import all_builtin_templates
+
+    pipeline.warm()
+    all_builtin_templates()
+    try:
+        from holoscene import detect
+
+        detect.preload()
+    except (ImportError, ModelUnavailableError) as exc:  # only image-only inputs need them
+        logger.warning("built-in detectors not loaded: %s", exc)
+
+
+class ReconstructWorker:
+    """A Ray actor: loads the models once, then reconstructs one input per call."""
+
+    def __init__(self, out_root: str, config: BatchConfig) -> None:
+        self.out_root = Path(out_root)
+        self.config = config
+        self.error: ErrorInfo | None = None
+        try:
+            _warm()
+        except HolosceneError as exc:
+            self.error = error_info(exc)
+
+    def ready(self) -> ErrorInfo | None:
+        """None once the models are loaded, else why they could not be."""
+        return self.error
+
+    def run(self, item: BatchInput) -> Outcome:
+        return run_input(item, self.out_root, self.config)
+
+
+def _start_actors(ray, count: int, out_root: Path, config: BatchConfig) -> list:
+    cls = ray.remote(ReconstructWorker).options(num_cpus=1, max_restarts=config.max_restarts,
+                                                max_task_retries=0)
+    return [cls.remote(str(out_root), config) for _ in range(count)]
+
+
+def run_on_ray(items: list[BatchInput], out_root: Path, config: BatchConfig,
+               record: Callable[[Outcome], None], show: Callable[[int], None]) -> int:
+    """Run ``items`` on Ray actors; ``record(outcome)`` for each as it finishes, ``show(running)``
+    after each and every :data:`POLL_S` seconds.
+
+    Returns:
+        the number of actors used.
+
+    Raises:
+        RayUnavailableError, BatchError (the workers cannot load their models, or all died),
+        BatchInterrupted (Ctrl-C: the running inputs are stopped, nothing of theirs is kept).
+    """
+    ray, owned, cpus = connect(config)
+    from ray.exceptions import ActorUnavailableError, RayActorError
+
+    count = max(1, min(len(items), config.workers or cpus))
+    actors: list = []
+    try:
+        actors = _start_actors(ray, count, out_root, config)
+        pending = deque(items)
+        inflight: dict = {actor.ready.remote(): (i, None) for i, actor in enumerate(actors)}
+        idle: list[int] = []
+        asleep: list[tuple[float, int]] = []  # (when to ask again, actor) while Ray restarts it
+        attempts: dict[str, int] = {}
+        while pending or inflight:
+            now = time.monotonic()
+            for when, i in [w for w in asleep if w[0] <= now]:
+                asleep.remove((when, i))
+                inflight[actors[i].ready.remote()] = (i, None)
+            while idle and pending:
+                i, item = idle.pop(), pending.popleft()
+                attempts[item.id] = attempts.get(item.id, 0) + 1
+                inflight[actors[i].run.remote(item)] = (i, item)
+            if not inflight and not asleep:
+                raise BatchError(f"every worker died; {len(pending)} input(s) not run: rerun the same command "
+                                 "to resume")
+            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S) if inflight else ([], None)
+            if not inflight:
+                time.sleep(POLL_S)
+            for ref in ready:
+                i, item = inflight.pop(ref)
+                try:
+                    value = ray.get(ref)
+                except RayActorError as exc:
+                    if item is not None:  # it died on this input; Ray restarts it or gives up
+                        logger.warning("worker %d died on %s: %s", i, item.id, str(exc).splitlines()[0][:200])
+                        _after_death(item, attempts[item.id], out_root, config, pending, record)
+                        inflight[actors[i].ready.remote()] = (i, None)
+                    elif isinstance(exc, ActorUnavailableError):  # restarting: ask again shortly
+                        asleep.append((time.monotonic() + RESTART_POLL_S, i))
+                    else:
+                        logger.warning("worker %d is gone for good (%d restarts at most)", i, config.max_restarts)
+                    continue
+                if item is None:
+                    if value is not None:
+                        raise BatchError(f"a worker could not load its models: {value.message}")
+                    idle.append(i)
+                    continue
+                record(value)
+                idle.append(i)
+            show(sum(1 for _, it in inflight.values() if it is not None))
+    except KeyboardInterrupt:
+        raise BatchInterrupted("interrupted: the finished inputs are kept; rerun the same command to "
+                               "resume") from None
+    finally:
+        for actor in actors:
+            ray.kill(actor, no_restart=True)
+        if owned:
+            ray.shutdown()
+    return count
+
+
+def _after_death(item: BatchInput, attempt: int, out_root: Path, config: BatchConfig,
+                 pending: deque, record: Callable[[Outcome], None]) -> None:
+    """An input whose worker died: done if its folder is complete, else queued again or lost."""
+    folder = out_root / item.id
+    if is_complete(folder):
+        record(outcome_of_folder(folder))
+    elif attempt < config.max_attempts:
+        pending.appendleft(item)
+    else:
+        record(Outcome(item.id, "failed", ErrorInfo("worker_lost", f"its worker died on each of {attempt} "
+                                                                  "attempts"), 0.0, None))
