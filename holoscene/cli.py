@@ -185,7 +185,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         STDERR_LINE.end()
     print(f"{report.done} done, {report.failed} failed, {report.skipped_complete} complete before, "
           f"{report.kept_failed} failed before (--retry-failed runs them) in {report.seconds:.1f} s on "
-          f"{report.workers} worker(s); summary: {Path(args.out) / 'summary.jsonl'}")
+          f"{report.workers} worker(s), {report.nodes} node(s); summary: {Path(args.out) / 'summary.jsonl'}")
     return 1 if report.failed or report.kept_failed else 0
 
 

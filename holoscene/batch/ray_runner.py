@@ -88,7 +88,8 @@ def connect(config: BatchConfig) -> tuple[object, bool, int]:
         if address is not None:
             ray.init(address=address, **quiet)
         else:
-            ray.init(num_cpus=config.workers or os.cpu_count() or 1, include_dashboard=False, **quiet)
+            ray.init(address="local", num_cpus=config.workers or os.cpu_count() or 1, include_dashboard=False,
+                     **quiet)  # "local": a new instance, never a `ray start` cluster found on disk
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = f"the Ray cluster at {address}" if address else "an embedded Ray"
         raise RayUnavailableError(f"cannot start or join {where}: {exc}") from None
@@ -123,9 +124,11 @@ class ReconstructWorker:
         except HolosceneError as exc:
             self.error = error_info(exc)
 
-    def ready(self) -> ErrorInfo | None:
-        """None once the models are loaded, else why they could not be."""
-        return self.error
+    def ready(self) -> tuple[ErrorInfo | None, str]:
+        """(None once the models are loaded, else why they could not be; the Ray node's id)."""
+        import ray
+
+        return self.error, ray.get_runtime_context().get_node_id()
 
     def run(self, item: BatchInput) -> Outcome:
         return run_input(item, self.out_root, self.config)
@@ -143,14 +146,14 @@ def run_on_ray(items: list[BatchInput], out_root: Path, config: BatchConfig,
     after each and every :data:`POLL_S` seconds.
 
     Returns:
-        the number of actors used.
+        (the number of actors started, the number of Ray nodes they ran on).
 
     Raises:
         RayUnavailableError, BatchError (the workers cannot load their models, or all died),
         BatchInterrupted (Ctrl-C: the running inputs are stopped, nothing of theirs is kept).
     """
     ray, owned, cpus = connect(config)
-    from ray.exceptions import ActorUnavailableError, RayActorError
+    from ray.exceptions import ActorUnavailableError, RayActorError, RayError
 
     count = max(1, min(len(items), config.workers or cpus))
     actors: list = []
@@ -161,7 +164,8 @@ def run_on_ray(items: list[BatchInput], out_root: Path, config: BatchConfig,
         idle: list[int] = []
         asleep: list[tuple[float, int]] = []  # (when to ask again, actor) while Ray restarts it
         attempts: dict[str, int] = {}
-        while pending or inflight:
+        nodes: set[str] = set()
+        while pending or any(it is not None for _, it in inflight.values()):  # not unplaced actors
             now = time.monotonic()
             for when, i in [w for w in asleep if w[0] <= now]:
                 asleep.remove((when, i))
@@ -190,9 +194,17 @@ def run_on_ray(items: list[BatchInput], out_root: Path, config: BatchConfig,
                     else:
                         logger.warning("worker %d is gone for good (%d restarts at most)", i, config.max_restarts)
                     continue
+                except RayError as exc:  # raised past run_input's own handling: a failed line all the same
+                    if item is None:
+                        raise BatchError(f"a worker could not start: {str(exc).splitlines()[0]}") from None
+                    record(Outcome(item.id, "failed", ErrorInfo("internal_error", str(exc).splitlines()[0]), 0.0, None))
+                    idle.append(i)
+                    continue
                 if item is None:
-                    if value is not None:
-                        raise BatchError(f"a worker could not load its models: {value.message}")
+                    error, node = value
+                    if error is not None:
+                        raise BatchError(f"a worker could not load its models: {error.message}")
+                    nodes.add(node)
                     idle.append(i)
                     continue
                 record(value)
@@ -203,10 +215,13 @@ def run_on_ray(items: list[BatchInput], out_root: Path, config: BatchConfig,
                                "resume") from None
     finally:
         for actor in actors:
-            ray.kill(actor, no_restart=True)
+            try:
+                ray.kill(actor, no_restart=True)
+            except Exception as exc:  # noqa: BLE001 - stopping anyway; Ray itself may be gone
+                logger.debug("could not kill a worker: %s", exc)
         if owned:
             ray.shutdown()
-    return count
+    return count, len(nodes)
 
 
 def _after_death(item: BatchInput, attempt: int, out_root: Path, config: BatchConfig,

@@ -179,7 +179,7 @@ def run_input(item: BatchInput, out_root: Path, config: BatchConfig,
     """
     from holoscene.pipeline import run_job, validate_request
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     tmp = Path(out_root) / PARTIAL / f"{item.id}-{uuid.uuid4().hex[:12]}"
     try:
         options = config.input_options(item)
@@ -187,7 +187,8 @@ def run_input(item: BatchInput, out_root: Path, config: BatchConfig,
         validate_request(req)
         summary = run_job(req, tmp, None, mesh_library=config.mesh_library, body_model=body_model)
         seconds = time.perf_counter() - t0
-        meta = {"id": item.id, "status": "done", "seconds": round(seconds, 3), "plausible": summary["plausible"],
+        meta = {"id": item.id, "status": "done", "seconds": round(seconds, 3),
+                "cpu_seconds": round(time.process_time() - cpu0, 3), "plausible": summary["plausible"],
                 "files": summary["files"], "options": summary["options"],
                 "inputs": {"detections": None if item.detections is None else str(item.detections),
                            "image": None if item.image is None else str(item.image)},

@@ -35,6 +35,7 @@ class BatchReport:
         skipped_complete: complete before the run (not run again).
         kept_failed: failed before the run and not retried (no ``retry_failed``).
         workers: Ray actors used (0: nothing to run, Ray not started).
+        nodes: Ray nodes those actors ran on.
         seconds: wall time of the run, Ray's start-up included.
     """
 
@@ -44,6 +45,7 @@ class BatchReport:
     skipped_complete: int
     kept_failed: int
     workers: int
+    nodes: int
     seconds: float
 
 
@@ -101,7 +103,7 @@ def run_batch(sources: list[str | Path], out_root: str | Path, config: BatchConf
     shutil.rmtree(out_root / PARTIAL, ignore_errors=True)  # left by a killed run: never a result
     plan = plan_batch(inputs, out_root, config.retry_failed)
     writer = SummaryWriter(out_root)
-    workers = 0
+    workers = nodes = 0
     tally = _Tally(writer, len(inputs), len(plan.complete) + len(plan.kept_failed), on_progress)
     try:
         for outcome in plan.unlisted:
@@ -114,7 +116,7 @@ def run_batch(sources: list[str | Path], out_root: str | Path, config: BatchConf
         if runnable:
             from holoscene.batch.ray_runner import run_on_ray
 
-            workers = run_on_ray(runnable, out_root, config, tally.record, tally.show)
+            workers, nodes = run_on_ray(runnable, out_root, config, tally.record, tally.show)
         tally.show(0)
     finally:
         writer.close()
@@ -123,4 +125,4 @@ def run_batch(sources: list[str | Path], out_root: str | Path, config: BatchConf
         except OSError:
             pass
     return BatchReport(len(inputs), tally.done, tally.failed, len(plan.complete), len(plan.kept_failed),
-                       workers, time.perf_counter() - t0)
+                       workers, nodes, time.perf_counter() - t0)

@@ -14,6 +14,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -85,7 +86,7 @@ def test_embedded_ray_a_malformed_input_resume_and_retry(tmp_path):
     stamp = (out / "a" / "batch.json").stat().st_mtime_ns
     again = _batch(str(inputs), "--out", str(out), *FAST)  # nothing to do: Ray is not even started
     assert again.returncode == 1 and "0 done, 0 failed, 2 complete before, 1 failed before" in again.stdout
-    assert "on 0 worker(s)" in again.stdout and len(_summary(out)) == 3
+    assert "on 0 worker(s), 0 node(s)" in again.stdout and len(_summary(out)) == 3
 
     shutil.copy(EXAMPLE, inputs / "bad.json")  # fixed: only --retry-failed runs it, once
     retry = subprocess.Popen([sys.executable, "-m", "holoscene.cli", "batch", str(inputs), "--out", str(out),
@@ -158,11 +159,12 @@ def two_node_cluster(tmp_path):
     """A head and a second node of one CPU each, both on 127.0.0.1: yields the head's address."""
     port = _free_port()
     loopback = _env(RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
+    temp = Path(tempfile.mkdtemp(prefix="hs-ray-", dir="/tmp"))  # short: Ray's socket paths
     nodes = []
     try:
         nodes.append(_start_node(["ray", "start", "--head", "--block", "--port", str(port), "--node-ip-address",
                                   "127.0.0.1", "--num-cpus", "1", "--include-dashboard=false",
-                                  "--disable-usage-stats"], loopback, tmp_path / "head.log"))
+                                  "--disable-usage-stats", "--temp-dir", str(temp)], loopback, tmp_path / "head.log"))
         nodes.append(_start_node([sys.executable, "-c", WORKER_NODE, "start", "--block", "--address",
                                   f"127.0.0.1:{port}", "--node-ip-address", "127.0.0.1", "--num-cpus", "1",
                                   "--disable-usage-stats"], _env(), tmp_path / "worker.log"))
@@ -170,14 +172,15 @@ def two_node_cluster(tmp_path):
     finally:
         for node in reversed(nodes):
             _stop_node(node)
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def test_a_two_node_cluster_joined_by_address(tmp_path, two_node_cluster):
-    inputs = _inputs(tmp_path / "in", ["p", "q"])
+    inputs = _inputs(tmp_path / "in", ["p", "q", "r"])
     out = tmp_path / "out"
     run = _batch(str(inputs), "--out", str(out), "--ray-address", two_node_cluster, *FAST)
     assert run.returncode == 0, run.stderr
-    assert "2 done, 0 failed" in run.stdout and "on 2 worker(s)" in run.stdout  # the cluster's 2 CPUs
-    nodes = {json.loads((out / n / "batch.json").read_text())["worker"]["node_id"] for n in ("p", "q")}
-    assert len(nodes) == 2  # one actor on each node
-    assert [line["status"] for line in _summary(out)] == ["done", "done"]
+    assert "3 done, 0 failed" in run.stdout and "on 2 worker(s), 2 node(s)" in run.stdout  # 1 CPU a node
+    nodes = {json.loads((out / n / "batch.json").read_text())["worker"]["node_id"] for n in ("p", "q", "r")}
+    assert len(nodes) == 2  # both nodes reconstructed (an actor loads its models before a second input ends)
+    assert [line["status"] for line in _summary(out)] == ["done", "done", "done"]
