@@ -17,8 +17,10 @@ Inputs are copies of ``examples/standing.json``. Measured, in this order:
    spends per input, whatever the input costs.
 
 Ray's overhead per input is the steady wall time per input with one worker minus the time the
-actor spent in ``run_input`` (reported in ``summary.jsonl``); against the loop it is the wall
-time per input with one worker minus the loop's. The projection to N nodes of C cores is
+actor spent in ``run_input`` on the same inputs (``summary.jsonl``'s ``seconds``); against the
+loop it is the wall time per input with one worker minus the loop's (the first input of each
+left out: it pays for lazy loading). ``cpu s`` is the process CPU time per input (batch.json's
+``cpu_seconds``), which other jobs on the machine change far less than wall times. The projection to N nodes of C cores is
 ``min(N * C * efficiency / t_input, 1 / t_dispatch)`` inputs per second, ``efficiency`` being the
 measured 2-worker speed-up over 2: it assumes nodes like this one and outputs on a path that
 keeps up (a few hundred KB per input).
@@ -72,7 +74,7 @@ def ray_run(folder: Path, out: Path, config, workers: int) -> dict:
     """One :func:`run_batch` with ``workers`` actors on the Ray already started; its times."""
     from dataclasses import replace
 
-    from holoscene.batch import read_summary, run_batch
+    from holoscene.batch import run_batch
 
     finishes: list[float] = []
     t0 = time.perf_counter()
@@ -84,8 +86,10 @@ def ray_run(folder: Path, out: Path, config, workers: int) -> dict:
     report = run_batch([folder], out, replace(config, workers=workers), on_progress)
     assert report.failed == 0 and report.done == len(finishes), report
     steady = (finishes[-1] - finishes[workers - 1]) / (len(finishes) - workers)  # seconds per input
-    actor = [line["seconds"] for line in read_summary(out).values()]
-    cpu = [json.loads(p.read_text())["cpu_seconds"] for p in out.glob("*/batch.json")]
+    lines = [json.loads(line) for line in (out / "summary.jsonl").read_text().splitlines()]
+    steady_ids = [line["id"] for line in lines[workers:]]  # the inputs of the steady state
+    actor = [line["seconds"] for line in lines[workers:]]
+    cpu = [json.loads((out / i / "batch.json").read_text())["cpu_seconds"] for i in steady_ids]
     return {"workers": workers, "inputs": len(finishes), "wall_s": report.seconds, "first_round_s": finishes[workers - 1],
             "steady_s_per_input": steady, "per_minute": 60.0 / steady, "actor_s": statistics.mean(actor),
             "actor_cpu_s": statistics.mean(cpu)}
@@ -225,14 +229,17 @@ def main() -> None:
     t_input = one["actor_s"]
     print(f"\nprojection: nodes of {args.cores_per_node} cores like this one, efficiency {efficiency:.2f} per core, "
           f"{t_input:.1f} s per input, {1000 * dispatch:.2f} ms dispatch")
-    print(f"{'nodes':>6}{'workers':>9}{'inputs/min':>12}{'bound by':>10}{'100k inputs':>14}")
+    print("(the last two columns: every core as fast as the loop's CPU time, "
+          f"{cpu_loop:.1f} s per input, i.e. nodes that do nothing else)")
+    print(f"{'nodes':>6}{'workers':>9}{'inputs/min':>12}{'bound by':>10}{'100k inputs':>14}"
+          f"{'idle: /min':>12}{'100k':>9}")
     for n in NODES:
         workers = n * args.cores_per_node
         compute = workers * efficiency / t_input
         rate = min(compute, 1 / dispatch)
-        hours = PROX_FRAMES / rate / 3600
+        idle = min(workers / cpu_loop, 1 / dispatch)
         print(f"{n:>6}{workers:>9}{60 * rate:>12.0f}{'CPU' if compute <= 1 / dispatch else 'driver':>10}"
-              f"{hours:>12.1f} h")
+              f"{PROX_FRAMES / rate / 3600:>12.1f} h{60 * idle:>12.0f}{PROX_FRAMES / idle / 3600:>7.1f} h")
     print(json.dumps({"loop_s": loop, "loop_cpu_s": loop_cpu, "one": one, "two": two, "ray_start_s": ray_start, "dispatch_s": dispatch}))
 
 

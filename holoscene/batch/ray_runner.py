@@ -140,8 +140,92 @@ def _start_actors(ray, count: int, out_root: Path, config: BatchConfig) -> list:
     return [cls.remote(str(out_root), config) for _ in range(count)]
 
 
+class _Pool:
+    """One run's scheduling state: the actors, the queue, the calls in flight.
+
+    A call in flight is ``(actor index, input)``, the input None for a ``ready`` call (the actor
+    loading its models, at the start and after each restart).
+    """
+
+    def __init__(self, ray, actors: list, items: list[BatchInput], out_root: Path, config: BatchConfig,
+                 record: Callable[[Outcome], None]) -> None:
+        self.ray, self.actors, self.out_root, self.config, self.record = ray, actors, out_root, config, record
+        self.pending = deque(items)
+        self.inflight: dict = {actor.ready.remote(): (i, None) for i, actor in enumerate(actors)}
+        self.idle: list[int] = []
+        self.asleep: list[tuple[float, int]] = []  # (when to ask again, actor) while Ray restarts it
+        self.attempts: dict[str, int] = {}
+        self.nodes: set[str] = set()
+
+    def running(self) -> int:
+        """Inputs on a worker now."""
+        return sum(1 for _, item in self.inflight.values() if item is not None)
+
+    def busy(self) -> bool:
+        """Inputs left to start or to finish (actors that never got a CPU do not count)."""
+        return bool(self.pending) or self.running() > 0
+
+    def dispatch(self) -> None:
+        """Ask restarted actors whether they are up; give each idle actor the next input."""
+        now = time.monotonic()
+        for when, i in [w for w in self.asleep if w[0] <= now]:
+            self.asleep.remove((when, i))
+            self.inflight[self.actors[i].ready.remote()] = (i, None)
+        while self.idle and self.pending:
+            i, item = self.idle.pop(), self.pending.popleft()
+            self.attempts[item.id] = self.attempts.get(item.id, 0) + 1
+            self.inflight[self.actors[i].run.remote(item)] = (i, item)
+        if not self.inflight and not self.asleep:
+            raise BatchError(f"every worker died; {len(self.pending)} input(s) not run: rerun the same "
+                             "command to resume")
+
+    def collect(self) -> None:
+        """Wait up to :data:`POLL_S` for a call to finish and handle what did."""
+        if not self.inflight:
+            time.sleep(POLL_S)
+            return
+        ready, _ = self.ray.wait(list(self.inflight), num_returns=1, timeout=POLL_S)
+        for ref in ready:
+            self._handle(ref, *self.inflight.pop(ref))
+
+    def _handle(self, ref, i: int, item: BatchInput | None) -> None:
+        from ray.exceptions import RayActorError, RayError
+
+        try:
+            value = self.ray.get(ref)
+        except RayActorError as exc:
+            self._actor_error(i, item, exc)
+            return
+        except RayError as exc:  # raised past run_input's own handling: a failed line all the same
+            if item is None:
+                raise BatchError(f"a worker could not start: {str(exc).splitlines()[0]}") from None
+            self.record(Outcome(item.id, "failed", ErrorInfo("internal_error", str(exc).splitlines()[0]), 0.0, None))
+            self.idle.append(i)
+            return
+        if item is None:
+            error, node = value
+            if error is not None:
+                raise BatchError(f"a worker could not load its models: {error.message}")
+            self.nodes.add(node)
+        else:
+            self.record(value)
+        self.idle.append(i)
+
+    def _actor_error(self, i: int, item: BatchInput | None, exc: Exception) -> None:
+        from ray.exceptions import ActorUnavailableError
+
+        if item is not None:  # it died on this input; Ray restarts it or gives up
+            logger.warning("worker %d died on %s: %s", i, item.id, str(exc).splitlines()[0][:200])
+            _after_death(item, self.attempts[item.id], self.out_root, self.config, self.pending, self.record)
+            self.inflight[self.actors[i].ready.remote()] = (i, None)
+        elif isinstance(exc, ActorUnavailableError):  # restarting: ask again shortly
+            self.asleep.append((time.monotonic() + RESTART_POLL_S, i))
+        else:
+            logger.warning("worker %d is gone for good (%d restarts at most)", i, self.config.max_restarts)
+
+
 def run_on_ray(items: list[BatchInput], out_root: Path, config: BatchConfig,
-               record: Callable[[Outcome], None], show: Callable[[int], None]) -> int:
+               record: Callable[[Outcome], None], show: Callable[[int], None]) -> tuple[int, int]:
     """Run ``items`` on Ray actors; ``record(outcome)`` for each as it finishes, ``show(running)``
     after each and every :data:`POLL_S` seconds.
 
@@ -153,75 +237,33 @@ def run_on_ray(items: list[BatchInput], out_root: Path, config: BatchConfig,
         BatchInterrupted (Ctrl-C: the running inputs are stopped, nothing of theirs is kept).
     """
     ray, owned, cpus = connect(config)
-    from ray.exceptions import ActorUnavailableError, RayActorError, RayError
-
     count = max(1, min(len(items), config.workers or cpus))
     actors: list = []
+    pool = None
     try:
         actors = _start_actors(ray, count, out_root, config)
-        pending = deque(items)
-        inflight: dict = {actor.ready.remote(): (i, None) for i, actor in enumerate(actors)}
-        idle: list[int] = []
-        asleep: list[tuple[float, int]] = []  # (when to ask again, actor) while Ray restarts it
-        attempts: dict[str, int] = {}
-        nodes: set[str] = set()
-        while pending or any(it is not None for _, it in inflight.values()):  # not unplaced actors
-            now = time.monotonic()
-            for when, i in [w for w in asleep if w[0] <= now]:
-                asleep.remove((when, i))
-                inflight[actors[i].ready.remote()] = (i, None)
-            while idle and pending:
-                i, item = idle.pop(), pending.popleft()
-                attempts[item.id] = attempts.get(item.id, 0) + 1
-                inflight[actors[i].run.remote(item)] = (i, item)
-            if not inflight and not asleep:
-                raise BatchError(f"every worker died; {len(pending)} input(s) not run: rerun the same command "
-                                 "to resume")
-            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S) if inflight else ([], None)
-            if not inflight:
-                time.sleep(POLL_S)
-            for ref in ready:
-                i, item = inflight.pop(ref)
-                try:
-                    value = ray.get(ref)
-                except RayActorError as exc:
-                    if item is not None:  # it died on this input; Ray restarts it or gives up
-                        logger.warning("worker %d died on %s: %s", i, item.id, str(exc).splitlines()[0][:200])
-                        _after_death(item, attempts[item.id], out_root, config, pending, record)
-                        inflight[actors[i].ready.remote()] = (i, None)
-                    elif isinstance(exc, ActorUnavailableError):  # restarting: ask again shortly
-                        asleep.append((time.monotonic() + RESTART_POLL_S, i))
-                    else:
-                        logger.warning("worker %d is gone for good (%d restarts at most)", i, config.max_restarts)
-                    continue
-                except RayError as exc:  # raised past run_input's own handling: a failed line all the same
-                    if item is None:
-                        raise BatchError(f"a worker could not start: {str(exc).splitlines()[0]}") from None
-                    record(Outcome(item.id, "failed", ErrorInfo("internal_error", str(exc).splitlines()[0]), 0.0, None))
-                    idle.append(i)
-                    continue
-                if item is None:
-                    error, node = value
-                    if error is not None:
-                        raise BatchError(f"a worker could not load its models: {error.message}")
-                    nodes.add(node)
-                    idle.append(i)
-                    continue
-                record(value)
-                idle.append(i)
-            show(sum(1 for _, it in inflight.values() if it is not None))
+        pool = _Pool(ray, actors, items, out_root, config, record)
+        while pool.busy():
+            pool.dispatch()
+            pool.collect()
+            show(pool.running())
     except KeyboardInterrupt:
         raise BatchInterrupted("interrupted: the finished inputs are kept; rerun the same command to "
                                "resume") from None
     finally:
-        for actor in actors:
-            try:
-                ray.kill(actor, no_restart=True)
-            except Exception as exc:  # noqa: BLE001 - stopping anyway; Ray itself may be gone
-                logger.debug("could not kill a worker: %s", exc)
-        if owned:
-            ray.shutdown()
-    return count, len(nodes)
+        _stop(ray, actors, owned)
+    return count, len(pool.nodes)
+
+
+def _stop(ray, actors: list, owned: bool) -> None:
+    """Kill the actors (no restart) and stop Ray if this run started it."""
+    for actor in actors:
+        try:
+            ray.kill(actor, no_restart=True)
+        except Exception as exc:  # noqa: BLE001 - stopping anyway; Ray itself may be gone
+            logger.debug("could not kill a worker: %s", exc)
+    if owned:
+        ray.shutdown()
 
 
 def _after_death(item: BatchInput, attempt: int, out_root: Path, config: BatchConfig,
