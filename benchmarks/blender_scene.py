@@ -22,12 +22,11 @@ Runs inside Blender's Python (bpy); imports nothing from holoscene.
 
 from __future__ import annotations
 
+import array
 import json
 import math
 import sys
 from pathlib import Path
-
-import array
 
 import bpy
 from mathutils import Matrix, Vector
