@@ -38,6 +38,7 @@ prints, after the first draw's tables, each row's lowest and highest 30-scene me
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import multiprocessing
 import sys
@@ -51,10 +52,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import physics_check
 from holoscene.body.anny_model import get_anny_body
 from holoscene.camera import world_from_cam
 from holoscene.fit_body import fit_people
 from holoscene.fit_joint import PHYSICS_TERMS, without
+from holoscene.glb import box_matrix
 from holoscene.io import CameraTilt
 from holoscene.losses.scene import projected_boxes
 from holoscene.metrics import (
@@ -64,16 +67,13 @@ from holoscene.metrics import (
     iou_2d,
     iou_3d,
 )
+from holoscene.outputs import body_part_labels
 from holoscene.reconstruct import ReconstructConfig, reconstruct
 from holoscene.scene.boxes import box_corners_world, world_to_cam
+from holoscene.scene.templates import all_builtin_templates
 from holoscene.synth.scene import make_scene, placed_mesh
 
-import physics_check
-from holoscene.glb import box_matrix
-from holoscene.outputs import body_part_labels
-from holoscene.scene.templates import all_builtin_templates
-
-ABLATIONS = ("reprojection", "object_penetration", "object_ground", "body_ground", "contact", "body_penetration")
+ABLATIONS = ("reprojection", "object_penetration", "object_overlap", "object_ground", "body_ground", "contact", "body_penetration")
 
 
 def scene_metrics(scene, snap, body, templates, body_faces=None) -> dict:
@@ -175,7 +175,7 @@ def anny_reference_ms(model, repeats: int = 20) -> float:
 
 
 def summarise(rows: list[dict]) -> dict:
-    keys = [k for k in rows[0].keys() if k not in ("failures", "stratum")]
+    keys = [k for k in rows[0] if k not in ("failures", "stratum")]
     s = {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
     if "check_s" in keys:
         s["check_s"] = float(np.median([r["check_s"] for r in rows]))
@@ -209,7 +209,7 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
     for term in ABLATIONS:
         joint = without(base.joint, term)
         stage1 = base.stage1
-        if term in ("reprojection", "object_penetration"):
+        if term in ("reprojection", "object_penetration", "object_overlap"):
             stage1 = replace(stage1, **{term: 0.0})
         variants[f"w/o {term}"] = replace(base, joint=joint, stage1=stage1)
     for term in PHYSICS_TERMS:
@@ -231,6 +231,11 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
     variants["body-ground moves the floor"] = replace(base, joint=replace(base.joint, body_ground_moves_floor=True))
     variants["5 long rounds 5x(12,40)"] = replace(base, joint=replace(
         base.joint, outer_iterations=5, body_iterations=12, scene_iterations=40))
+    for factor in (10.0, 0.1):
+        variants[f"object_overlap x{factor:g}"] = replace(
+            base, stage1=replace(base.stage1, object_overlap=factor * base.stage1.object_overlap),
+            joint=replace(base.joint, object_overlap=factor * base.joint.object_overlap))
+    variants["init: yaws each on its own"] = replace(base, init=replace(base.init, overlap=None))
     variants["init w/o floor solve"] = replace(base, init=replace(base.init, floor_solve=False))
     return variants
 
@@ -371,6 +376,8 @@ def main() -> int:
                     help="run only these ablation rows beside 'full' (names as printed with --ablations)")
     ap.add_argument("--no-check", action="store_true",
                     help="skip the physics check columns (pass, hard-failure free, check time) and the ground-truth row")
+    ap.add_argument("--json", type=Path, default=None, metavar="FILE",
+                    help="also write every scene's metrics per row (first draw) to FILE as JSON")
     args = ap.parse_args()
     if args.draws < 1 or args.scenes < 1:
         ap.error("--draws and --scenes must be at least 1")
@@ -410,6 +417,10 @@ def main() -> int:
         for seed in seeds:
             _collect(run_scene(seed, variants, args.threads, args.draws, tuple(args.tilt_noise), check), draws, times)
     rows = draws[0]
+    if args.json is not None:
+        per_scene = {name: [{"seed": seed, **{k: v for k, v in r.items()}} for seed, r in zip(seeds, recs)]
+                     for name, recs in rows.items() if recs}
+        args.json.write_text(json.dumps(per_scene, indent=1, default=float))
     print(f"\n{args.scenes} scenes (seeds {seeds[0]}..{seeds[-1]}), torch threads {args.threads}, "
           f"jobs {args.jobs}\n")
     print_table({k: summarise(v) for k, v in rows.items() if v})

@@ -52,7 +52,7 @@ from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 
 logger = logging.getLogger(__name__)
 
-TERMS = ("reprojection", "object_penetration", "object_ground", "body_ground", "contact",
+TERMS = ("reprojection", "object_penetration", "object_overlap", "object_ground", "body_ground", "contact",
          "body_penetration", "size_prior", "below_floor", "foot_support", "seat_support", "balance")
 #: the terms beyond the paper that aim at what the physics check verifies (holoscene.losses.physics)
 PHYSICS_TERMS = ("below_floor", "foot_support", "seat_support", "balance")
@@ -76,6 +76,8 @@ class JointFitConfig:
     reprojection: float = 1.0      #: lambda1
     reprojection_beta_px: float = 4.0
     object_penetration: float = 0.1  #: lambda2
+    #: ours: object surface samples inside other objects (see holoscene.fit_scene.SceneFitConfig)
+    object_overlap: float = 100.0
     object_ground: float = 10.0    #: lambda3
     body_ground: float = 20.0      #: lambda4
     contact: float = 1e3           #: lambda5

@@ -34,6 +34,11 @@ from holoscene.scene.templates import Template, stack_outlines, stack_surface_sa
 logger = logging.getLogger(__name__)
 
 
+#: overlaps of object surface samples this deep are free (metres): the distance grids are good to
+#: about a centimetre, and the physics check allows 20 mm
+OVERLAP_TOLERANCE_M = 0.01
+
+
 @dataclass(frozen=True)
 class SceneFitConfig:
     """Stage I scene refinement. Weights of 0 switch a term off."""
@@ -46,6 +51,10 @@ class SceneFitConfig:
     reprojection: float = 1.0      #: lambda1
     reprojection_beta_px: float = 4.0  #: SmoothL1 threshold (px): quadratic below, L1 above
     object_penetration: float = 0.1  #: lambda2
+    #: ours: object surface samples inside other objects (:func:`holoscene.losses.scene.object_overlap`,
+    #: m^2 summed over ``overlap_samples`` samples per object), which lambda2's coarse cells miss
+    object_overlap: float = 100.0
+    overlap_samples: int = 400
     size_prior: float = 100.0      #: ours, see the module docstring
     optimise_camera: bool = False  #: off: the floor solve of the initialisation set the camera
     #: keep every box standing on the floor (its centre height is the floor + half its height, in the
@@ -77,7 +86,7 @@ class SceneState:
     """
 
     def __init__(self, init: SceneInit, prior_size: np.ndarray, templates: list[Template],
-                 boxes_2d: np.ndarray, resolution: int, cells_per_axis: int) -> None:
+                 boxes_2d: np.ndarray, resolution: int, cells_per_axis: int, overlap_samples: int = 400) -> None:
         f32 = torch.float32
         self.centre = torch.tensor(init.centre, dtype=f32)
         self.log_size = torch.tensor(np.log(init.size), dtype=f32)
@@ -93,6 +102,8 @@ class SceneState:
         self.templates = list(templates)
         self.outline = torch.tensor(stack_outlines(self.templates), dtype=f32)
         self.surface = torch.tensor(stack_surface_samples(self.templates), dtype=f32)
+        stride = max(1, self.surface.shape[1] // overlap_samples)
+        self.overlap_surface = self.surface[:, ::stride].contiguous()
         self.cells = LS.cell_lattice(cells_per_axis)
         if templates:
             grids = [load_or_build(t, resolution) for t in templates]
@@ -161,6 +172,8 @@ def scene_losses(state: SceneState, intr: Intrinsics, beta_px: float) -> dict[st
     out["object_penetration"] = LS.object_penetration(state.cells, state.cell_weight, state.grids,
                                                       state.half_extent, state.box_centre(), size, state.yaw)
     ratio = state.log_size - state.prior_size.log()
+    out["object_overlap"] = LS.object_overlap(state.overlap_surface, state.grids, state.half_extent,
+                                              state.box_centre(), size, state.yaw, OVERLAP_TOLERANCE_M)
     out["size_prior"] = (ratio**2).sum(dim=1).mean() if state.num_objects else size.sum() * 0.0
     return out
 
@@ -191,7 +204,7 @@ def fit_scene_stage1(state: SceneState, intr: Intrinsics, config: SceneFitConfig
         p.requires_grad_(True)
     opt = torch.optim.Adam(groups)
     weights = {"reprojection": config.reprojection, "object_penetration": config.object_penetration,
-               "size_prior": config.size_prior}
+               "object_overlap": config.object_overlap, "size_prior": config.size_prior}
     for _ in range(config.iterations):
         opt.zero_grad()
         loss = weighted_sum(scene_losses(state, intr, config.reprojection_beta_px), weights)

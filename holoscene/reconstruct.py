@@ -35,7 +35,15 @@ from holoscene.scene.boxes import box_corners_world
 from holoscene.scene.categories import resolve_category
 from holoscene.scene.floor_solve import CameraPrior
 from holoscene.scene.init import SceneInit, SceneInitConfig, initialise_scene, layout_around
-from holoscene.scene.templates import Template, load_library, stack_outlines, templates_for
+from holoscene.scene.overlap import TemplateSolids
+from holoscene.scene.sdf import load_or_build, stack_grids
+from holoscene.scene.templates import (
+    Template,
+    load_library,
+    stack_outlines,
+    stack_surface_samples,
+    templates_for,
+)
 
 logger = logging.getLogger(__name__)
 Progress = Callable[[str, float], None]
@@ -115,6 +123,14 @@ def _tilt_prior(detections: Detections) -> CameraPrior | None:
     return None if t is None else CameraPrior(t.pitch, t.roll, t.sigma, t.sigma)
 
 
+def _solids(templates: list[Template], resolution: int) -> TemplateSolids | None:
+    """The templates' surface samples and distance grids for the initialiser's overlap test."""
+    if len(templates) < 2:
+        return None
+    grids, half = stack_grids([load_or_build(t, resolution) for t in templates])
+    return TemplateSolids(torch.tensor(stack_surface_samples(templates), dtype=torch.float32), grids, half)
+
+
 def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel | None,
                  config: ReconstructConfig) -> tuple[SceneState, list[str], list[Template]]:
     cats = [resolve_category(o.category) for o in detections.objects]
@@ -128,9 +144,9 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
     init = initialise_scene(boxes, sizes, detections.intrinsics, None if fit is None else fit.vertices,
                             None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
                             None if fit is None or model is None else root_up(model, fit.params),
-                            _tilt_prior(detections))
+                            _tilt_prior(detections), _solids(templates, config.stage1.sdf_resolution))
     state = SceneState(init, sizes, templates, boxes, config.stage1.sdf_resolution,
-                       config.stage1.penetration_cells)
+                       config.stage1.penetration_cells, config.stage1.overlap_samples)
     return state, [c.name for c in cats], templates
 
 

@@ -51,19 +51,36 @@ class CheckConfig:
     tries MuJoCo when such a platform is configured and falls back to Pillow.
     """
 
+    # Why each threshold has its value (the ground truth of the scene benchmark, true bodies on
+    # true furniture, passes 100 % with all of them: docs/benchmarks.md; none was moved so that a
+    # reconstruction passes):
+    #: a contact or a part vertex within 1 cm supports: what a foot on a floor leaves after the
+    #: convex decomposition's rounding (a few mm), and the optimiser's own band
     contact_tolerance_mm: float = 10.0
+    #: a pair penetrates from 1 mm (below it: MuJoCo's contact noise between resting hulls)
     penetration_eps_mm: float = 1.0
+    #: 2 cm: the synthetic ground truth keeps within 1 cm of its furniture on the exact mesh and
+    #: the convex parts add a few mm (a true seated body reached 18 mm on its chair's parts)
     max_penetration_mm: float = 20.0
+    #: a support normal within 60 degrees of vertical (a seat's front edge holds, a wall does not)
     support_normal_min: float = 0.5
+    #: solid wood furniture, 400-700 kg/m^3; a body about as dense as water (985-1060 kg/m^3)
     object_density: float = 500.0
     body_density: float = 1000.0
+    #: objects simulated 1 s (NOTES.md 5's stable ratio: 200 steps at 1/60 s; an unstable object
+    #: shows within the first second here), bodies 0.5 s (a fall has begun by then)
     object_sim_s: float = 1.0
     body_sim_s: float = 0.5
+    #: stable: tilts under 5 degrees and drops under 5 cm (NOTES.md 5, the stable ratio) ...
     max_tilt_deg: float = 5.0
     max_drop_mm: float = 50.0
+    #: ... and (ours) moves under 10 cm: an object thrown out of a penetration is not at rest
     max_displacement_mm: float = 100.0
+    #: a body is supported when it also drops under 5 cm and tilts under 10 degrees in its
+    #: 0.5 s: a rigid body settling onto its contacts sinks millimetres; one that falls, more
     max_body_drop_mm: float = 50.0
     body_max_tilt_deg: float = 10.0
+    #: MuJoCo's default step (2 ms); friction of rubber or wood on wood (0.6-0.9)
     timestep: float = 0.002
     friction: float = 0.8
     simulate: bool = True

@@ -12,6 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from holoscene.camera import Intrinsics, project
+from holoscene.scene.boxes import place_points
 from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 
 
@@ -98,6 +99,42 @@ def object_penetration(cells_unit: torch.Tensor, cell_weight: torch.Tensor, grid
         nearest = dist.min(dim=0).values  # (C',): to the union of the overlapping others
         total = total + (torch.relu(-nearest) ** 2 * cell_weight[i, keep]).sum()
     return total / o
+
+
+def object_overlap(surface_unit: torch.Tensor, grids: torch.Tensor, half_extent: float, centre: torch.Tensor,
+                   size: torch.Tensor, yaw: torch.Tensor, tolerance_m: float = 0.01) -> torch.Tensor:
+    """Ours, beside L_P^scene: the squared depth, beyond ``tolerance_m``, of each object's
+    surface samples inside every other object's template, summed over samples and pairs.
+
+    The paper's term (:func:`object_penetration`) reads a lattice of 8 cells per axis, 25 cm
+    apart across a bed: an overlap shallower than a cell, or of thin parts (a table top, chair
+    legs), has no cell in it, and the physics check found 2-20 cm overlaps that it never saw.
+    Surface samples see every part; their depth is that of the other's distance grid.
+
+    Args:
+        surface_unit: (O, N, 3) each object's template surface samples (unit cube).
+        grids, half_extent: the objects' canonical SDF grids, (O, 4, R, R, R).
+        centre, size, yaw: (O, 3), (O, 3), (O,) the boxes (world frame, metres, radians).
+
+    Returns:
+        scalar (m^2); 0 when O < 2 or no two boxes' bounds overlap.
+    """
+    o = centre.shape[0]
+    total = centre.sum() * 0.0 + size.sum() * 0.0
+    if o < 2:
+        return total
+    if surface_unit.dim() != 3 or surface_unit.shape[0] != o or surface_unit.shape[2] != 3:
+        raise ValueError(f"surface_unit must be ({o}, N, 3), got {tuple(surface_unit.shape)}")
+    overlap = _overlapping_pairs(centre.detach(), size.detach(), yaw.detach())
+    if not bool(overlap.any()):
+        return total
+    pts = place_points(surface_unit, centre, size, yaw)  # (O, N, 3)
+    for i in torch.nonzero(overlap.any(dim=1)).squeeze(1).tolist():
+        others = torch.nonzero(overlap[i]).squeeze(1)
+        dist, _ = sdf_and_normal_to_boxes(pts[i], grids[others], half_extent, centre[others], size[others],
+                                          yaw[others])  # (J, N)
+        total = total + (torch.relu(-dist - tolerance_m) ** 2).sum()
+    return total
 
 
 def _overlapping_pairs(centre: torch.Tensor, size: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

@@ -33,6 +33,7 @@ from holoscene.camera import Intrinsics, backproject, pitch_roll_from_up, world_
 from holoscene.losses.scene import projected_boxes
 from holoscene.scene.boxes import box_corners_world, place_points, unit_corners, world_to_cam
 from holoscene.scene.floor_solve import CameraPrior, FloorSolveConfig, solve_on_floor
+from holoscene.scene.overlap import OverlapConfig, TemplateSolids, candidate_overlaps, pick_yaws
 
 logger = logging.getLogger(__name__)
 
@@ -56,6 +57,9 @@ class SceneInitConfig:
     seat_max_distance_m: float = 0.6  #: the seat's centre within this of the hips (floor plan)
     floor_solve: bool = True          #: finish with the joint camera + boxes-on-the-floor solve
     floor: FloorSolveConfig = field(default_factory=FloorSolveConfig)
+    #: choose the objects' yaws together so that their templates do not overlap (needs the
+    #: templates: ``initialise_scene(solids=...)``); None: each object's best yaw on its own
+    overlap: OverlapConfig | None = field(default_factory=OverlapConfig)
     floor_rounds: int = 2             #: yaw pick <-> joint solve alternations
     default_pitch_sigma: float = 0.15  #: floor solve: spread of the default pitch (radians) ...
     default_roll_sigma: float = 0.05   #: ... and roll (photos are mostly level)
@@ -322,9 +326,12 @@ def layout_around(points_world: np.ndarray, floor_y: float, config: SceneInitCon
 
 def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, pitch: float, roll: float,
                     floor_y: float, priors: list[CameraPrior], foot: np.ndarray | None,
-                    keypoints_cam: np.ndarray | None, outline: np.ndarray | None, config: SceneInitConfig) -> tuple:
+                    keypoints_cam: np.ndarray | None, outline: np.ndarray | None, config: SceneInitConfig,
+                    solids: TemplateSolids | None = None) -> tuple:
     """Yaws by candidates on the floor (camera fixed), then the joint camera + boxes solve
-    (:func:`holoscene.scene.floor_solve.solve_on_floor`), ``floor_rounds`` times.
+    (:func:`holoscene.scene.floor_solve.solve_on_floor`), ``floor_rounds`` times. With the
+    templates' ``solids`` the yaws are chosen together, so that no two templates overlap
+    (:func:`holoscene.scene.overlap.pick_yaws`); else each object's best on its own.
 
     Returns:
         centre (O, 3), size (O, 3), yaw (O,), pitch, roll, floor_y.
@@ -338,7 +345,17 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
                               starts[..., [0, 2]].reshape(-1, 2), np.repeat(prior, k, axis=0), pitch, roll,
                               floor_y, intr, False, [], None, config.floor,
                               None if outline is None else np.repeat(outline, k, axis=0))
-        best = (cand.cost.reshape(o, k) + config.yaw_prior_cost * np.abs(yaws)[None]).argmin(axis=1)
+        own = cand.cost.reshape(o, k) + config.yaw_prior_cost * np.abs(yaws)[None]
+        best = own.argmin(axis=1)
+        if solids is not None and o > 1 and config.overlap is not None:
+            depth = candidate_overlaps(solids, torch.tensor(cand.centre).reshape(o, k, 3),
+                                       torch.tensor(cand.size).reshape(o, k, 3),
+                                       torch.tensor(np.tile(yaws, (o, 1))), config.overlap.samples).numpy()
+            apart = pick_yaws(own, depth, config.overlap)
+            if np.any(apart != best):
+                logger.debug("scene init: yaws %s -> %s to keep the objects apart (deepest overlap %.2f -> %.2f m)",
+                             yaws[best].round(2), yaws[apart].round(2), _deepest(depth, best), _deepest(depth, apart))
+            best = apart
         pick = rows * k + best
         yaw, xz, size = yaws[best], cand.centre[pick][:, [0, 2]], cand.size[pick]
         if keypoints_cam is not None and config.seat_yaw_from_body:
@@ -355,11 +372,16 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
     return sol.centre, sol.size, yaw, pitch, roll, floor_y
 
 
+def _deepest(depth: np.ndarray, pick: np.ndarray) -> float:
+    o = len(pick)
+    return max((float(depth[i, pick[i], j, pick[j]]) for i in range(o) for j in range(o) if i != j), default=0.0)
+
+
 def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                      body_vertices_cam: np.ndarray | None, body_keypoints_cam: np.ndarray | None,
                      sole_points_cam: np.ndarray | None, config: SceneInitConfig,
                      outline: np.ndarray | None = None, body_root_up_cam: np.ndarray | None = None,
-                     measured_tilt: CameraPrior | None = None) -> SceneInit:
+                     measured_tilt: CameraPrior | None = None, solids: TemplateSolids | None = None) -> SceneInit:
     """Objects, floor, camera pitch/roll and layout from 2D boxes, size priors and an optional body.
 
     Args:
@@ -375,6 +397,8 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             ``camera_tilt``), or None. It replaces the default pitch and roll as the start and
             joins the floor solve's camera priors; the first floor fits weigh its up direction by
             ``default_up_weight`` scaled by how much sharper it is than the default.
+        solids: the objects' templates (surface samples and distance grids): the yaws are then
+            chosen so that the templates do not overlap (``config.overlap``); None: each on its own.
     """
     boxes_2d = np.asarray(boxes_2d, dtype=np.float64).reshape(-1, 4)
     sizes = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
@@ -419,7 +443,8 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                     rp, _ = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
                     cam_priors.append(CameraPrior(rp, br, config.seated_pitch_sigma, None))
         centre, sizes, yaw, pitch, roll, floor_y = _boxes_on_floor(
-            boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config)
+            boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config,
+            solids)
     else:
         centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config, outline)
         if body_keypoints_cam is not None and config.seat_yaw_from_body:
