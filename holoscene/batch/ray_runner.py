@@ -90,7 +90,9 @@ def connect(config: BatchConfig) -> tuple[object, bool, int]:
         else:
             ray.init(address="local", num_cpus=config.workers or os.cpu_count() or 1, include_dashboard=False,
                      **quiet)  # "local": a new instance, never a `ray start` cluster found on disk
-    except (ConnectionError, RuntimeError, ValueError) as exc:
+    except Exception as exc:  # noqa: BLE001 - Ray raises bare Exception too (a node that timed out)
+        if address is None and ray.is_initialized():
+            ray.shutdown()  # what did start of the embedded Ray
         where = f"the Ray cluster at {address}" if address else "an embedded Ray"
         raise RayUnavailableError(f"cannot start or join {where}: {exc}") from None
     return ray, True, int(ray.cluster_resources().get("CPU", 1))
