@@ -235,6 +235,8 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
         variants[f"object_overlap x{factor:g}"] = replace(
             base, stage1=replace(base.stage1, object_overlap=factor * base.stage1.object_overlap),
             joint=replace(base.joint, object_overlap=factor * base.joint.object_overlap))
+    for factor in (10.0, 100.0):
+        variants[f"balance x{factor:g}"] = replace(base, joint=replace(base.joint, balance=factor * base.joint.balance))
     variants["init: yaws each on its own"] = replace(base, init=replace(base.init, overlap=None))
     variants["init w/o floor solve"] = replace(base, init=replace(base.init, floor_solve=False))
     return variants

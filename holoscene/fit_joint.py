@@ -224,23 +224,27 @@ def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torc
             out = model(params)
             verts = out.vertices[0].double() @ rot.double().T
         body.subset_volume, body.subset_count = LP.sample_weights(verts, model.faces, subset,
-                                                                  _nearest_sample(model, verts, subset))
+                                                                  _nearest_sample(model, subset))
         body.subset_foot = _sole_sides(model, out, subset)
         seat = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
         body.subset_seat = torch.isin(subset, seat)
     return body
 
 
-#: per body model: (subset, each vertex's nearest subset vertex), from the first pose seen. The
-#: search over (vertices x subset) took 1-1.5 s a reconstruction; any assignment keeps the
-#: lumped volumes' sums exact, and the first pose's stays local in the next.
+#: per body model: (subset, each vertex's nearest subset vertex in the model's rest pose and
+#: mean shape). The search over (vertices x subset) took 1-1.5 s a reconstruction; any
+#: assignment keeps the lumped volumes' sums exact, and the rest pose's stays local on the
+#: surface in every pose. (The rest pose, not the first body seen: a result must not depend on
+#: which reconstruction a process ran before it.)
 _NEAREST: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _nearest_sample(model: BodyModel, verts: torch.Tensor, subset: torch.Tensor) -> torch.Tensor:
+def _nearest_sample(model: BodyModel, subset: torch.Tensor) -> torch.Tensor:
     cached = _NEAREST.get(model)
     if cached is None or not torch.equal(cached[0], subset):
-        cached = (subset.clone(), LP.nearest_sample(verts, subset))
+        with torch.no_grad():
+            rest = model(model.zero_params(1)).vertices[0]
+        cached = (subset.clone(), LP.nearest_sample(rest, subset))
         _NEAREST[model] = cached
     return cached[1]
 
