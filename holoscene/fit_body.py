@@ -338,7 +338,10 @@ def run_stage(problem: BodyProblem, params: BodyParams, stage: BodyStage, config
         loss.backward()
         return loss
 
-    opt.step(closure)
+    try:
+        opt.step(closure)
+    except RuntimeError as err:  # the line search's step overflowed float (a gradient blew up)
+        raise FitError(f"stage {stage.name}: the L-BFGS step diverged ({err})") from err
     with torch.no_grad():
         final = stage_loss(problem, current, stage, extra, local)
     if not torch.isfinite(final).any():

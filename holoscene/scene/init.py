@@ -30,6 +30,7 @@ import torch
 from scipy.optimize import least_squares
 
 from holoscene.camera import Intrinsics, backproject, pitch_roll_from_up, world_from_cam
+from holoscene.errors import FitError
 from holoscene.losses.scene import projected_boxes
 from holoscene.scene.boxes import box_corners_world, place_points, unit_corners, world_to_cam
 from holoscene.scene.floor_solve import CameraPrior, FloorSolveConfig, solve_on_floor
@@ -368,8 +369,22 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
                 yaw[i], xz[i], size[i] = seat_yaw, one.centre[0, [0, 2]], one.size[0]
         sol = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, priors, foot,
                              config.floor, outline)
+        if not _finite_solution(sol):
+            # seen on a rendered scene whose bed fills the image's corner: the camera went to 1e38
+            logger.warning("scene init: the joint camera and floor solve diverged; the camera keeps its "
+                           "pitch %.3f, roll %.3f and floor %.2f m", pitch, roll, floor_y)
+            sol = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, False, [], None,
+                                 config.floor, outline)
+            if not _finite_solution(sol):
+                raise FitError("scene init: the boxes on the floor diverged (non-finite box or camera)")
         pitch, roll, floor_y = sol.pitch, sol.roll, sol.floor_y
     return sol.centre, sol.size, yaw, pitch, roll, floor_y
+
+
+def _finite_solution(sol) -> bool:
+    """A floor solution with finite, positive boxes and a camera within a quarter turn of level."""
+    return bool(np.all(np.isfinite(sol.centre)) and np.all(np.isfinite(sol.size)) and np.all(sol.size > 0)
+                and abs(sol.pitch) < math.pi / 2 and abs(sol.roll) < math.pi / 2 and np.isfinite(sol.floor_y))
 
 
 def _deepest(depth: np.ndarray, pick: np.ndarray) -> float:

@@ -1,0 +1,38 @@
+"""A joint camera + floor solve that diverges falls back to the camera it started from.
+
+Rendered scene 00006 (tests/data/rendered): a bed fills the image's lower-left corner beside a
+table and a person; with the person's feet as a floor prior the joint solve sent the camera's
+pitch to -2e38 and every box to zero or infinite size, and the reconstruction crashed.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from holoscene.body.anny_model import get_anny_body
+from holoscene.body.model import root_up
+from holoscene.fit_body import BodyFitConfig, fit_people
+from holoscene.io import load_detections
+from holoscene.scene.categories import resolve_category
+from holoscene.scene.init import SceneInitConfig, initialise_scene
+from holoscene.scene.templates import stack_outlines, templates_for
+
+SCENE = Path(__file__).resolve().parents[1] / "data" / "rendered" / "00006" / "detections_gt.json"
+
+
+def test_diverging_floor_solve_keeps_a_finite_level_camera(caplog):
+    det = load_detections(SCENE)
+    model = get_anny_body()
+    fit = fit_people(det, model, BodyFitConfig()).people[0]
+    cats = [resolve_category(o.category) for o in det.objects]
+    templates = [templates_for(c.name)[0] for c in cats]
+    boxes = np.array([o.bbox for o in det.objects], dtype=np.float64)
+    sizes = np.array([c.size_prior for c in cats], dtype=np.float64)
+    soles = fit.vertices[model.region_vertex_ids("soles").numpy()]
+    with caplog.at_level("WARNING", logger="holoscene.scene.init"):
+        init = initialise_scene(boxes, sizes, det.intrinsics, fit.vertices, fit.keypoints3d, soles,
+                                SceneInitConfig(), stack_outlines(templates), root_up(model, fit.params))
+    assert "diverged" in caplog.text
+    assert np.all(np.isfinite(init.centre)) and np.all(init.size > 0.05) and np.all(init.size < 5.0)
+    assert abs(init.pitch) < 0.6 and abs(init.roll) < 0.2
+    assert -3.0 < init.floor_y < -0.3
