@@ -77,6 +77,12 @@ def candidate_overlaps(solids: TemplateSolids, centre: torch.Tensor, size: torch
     return depth
 
 
+def _pair_costs(overlap: np.ndarray, config: OverlapConfig) -> np.ndarray:
+    """(O, K, O, K) soft-L1 cost of each overlap beyond ``tolerance_m``, in units of ``sigma_m``."""
+    r = np.maximum(np.asarray(overlap, dtype=np.float64) - config.tolerance_m, 0.0) / config.sigma_m
+    return 2.0 * (np.sqrt(1.0 + r * r) - 1.0)
+
+
 def pick_yaws(cost: np.ndarray, overlap: np.ndarray, config: OverlapConfig = OverlapConfig()) -> np.ndarray:
     """(O,) one candidate per object: the least total of its own cost and the overlaps' costs.
 
@@ -93,8 +99,7 @@ def pick_yaws(cost: np.ndarray, overlap: np.ndarray, config: OverlapConfig = Ove
     o, k = cost.shape
     if overlap.shape != (o, k, o, k):
         raise ValueError(f"overlap must be {(o, k, o, k)}, got {tuple(overlap.shape)}")
-    r = np.maximum(np.asarray(overlap, dtype=np.float64) - config.tolerance_m, 0.0) / config.sigma_m
-    pair = 2.0 * (np.sqrt(1.0 + r * r) - 1.0)
+    pair = _pair_costs(overlap, config)
     pick = cost.argmin(axis=1)
     rows = np.arange(o)
     if not np.any(pair[rows[:, None], pick[:, None], rows[None], pick[None]] > 0):
@@ -122,7 +127,6 @@ def pick_yaws(cost: np.ndarray, overlap: np.ndarray, config: OverlapConfig = Ove
 def total_cost(cost: np.ndarray, overlap: np.ndarray, pick: np.ndarray, config: OverlapConfig = OverlapConfig()) -> float:
     """The objective :func:`pick_yaws` lowers, for one choice ``pick`` (O,)."""
     o = len(pick)
-    r = np.maximum(np.asarray(overlap) - config.tolerance_m, 0.0) / config.sigma_m
-    pair = 2.0 * (np.sqrt(1.0 + r * r) - 1.0)
+    pair = _pair_costs(overlap, config)
     own = float(np.asarray(cost)[np.arange(o), pick].sum())
     return own + sum(float(pair[i, pick[i], j, pick[j]]) for i in range(o) for j in range(i + 1, o))
