@@ -72,6 +72,22 @@ def _shade(colour, factor: float):
     return tuple(max(0.0, min(1.0, c * factor)) for c in colour)
 
 
+def _mottled(mat, bsdf, colour, scale: float, detail: float, low: float, high: float):
+    """Base colour mottled by a noise texture in object coordinates, from ``colour * low`` to
+    ``colour * high``; returns the noise node (its ``Fac`` drives the caller's bump)."""
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    noise = nodes.new("ShaderNodeTexNoise")
+    noise.inputs["Scale"].default_value = scale
+    noise.inputs["Detail"].default_value = detail
+    links.new(_object_coords(mat, 1.0), noise.inputs["Vector"])
+    ramp = nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].color = (*_shade(colour, low), 1)
+    ramp.color_ramp.elements[1].color = (*_shade(colour, high), 1)
+    links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
+    links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    return noise
+
+
 def floor_material(look: dict):
     colour = tuple(look["floor_colour"])
     kind = look["floor"]
@@ -79,15 +95,7 @@ def floor_material(look: dict):
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     if kind == "carpet":
         bsdf.inputs["Roughness"].default_value = 1.0
-        noise = nodes.new("ShaderNodeTexNoise")
-        noise.inputs["Scale"].default_value = 400.0
-        noise.inputs["Detail"].default_value = 4.0
-        links.new(_object_coords(mat, 1.0), noise.inputs["Vector"])
-        ramp = nodes.new("ShaderNodeValToRGB")
-        ramp.color_ramp.elements[0].color = (*_shade(colour, 0.8), 1)
-        ramp.color_ramp.elements[1].color = (*_shade(colour, 1.1), 1)
-        links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
-        links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+        noise = _mottled(mat, bsdf, colour, 400.0, 4.0, 0.8, 1.1)
         _bump(mat, bsdf, noise.outputs["Fac"], 0.3)
         return mat
     brick = nodes.new("ShaderNodeTexBrick")
@@ -131,16 +139,7 @@ def floor_material(look: dict):
 def wall_material(look: dict, name: str = "wall", colour=None):
     colour = tuple(colour or look["wall_colour"])
     mat, bsdf = _principled(name, colour, 0.8 if look["wall"] == "plaster" else 0.55)
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    noise = nodes.new("ShaderNodeTexNoise")
-    noise.inputs["Scale"].default_value = 60.0 if look["wall"] == "plaster" else 8.0
-    noise.inputs["Detail"].default_value = 8.0
-    links.new(_object_coords(mat, 1.0), noise.inputs["Vector"])
-    ramp = nodes.new("ShaderNodeValToRGB")
-    ramp.color_ramp.elements[0].color = (*_shade(colour, 0.93), 1)
-    ramp.color_ramp.elements[1].color = (*_shade(colour, 1.04), 1)
-    links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
-    links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    noise = _mottled(mat, bsdf, colour, 60.0 if look["wall"] == "plaster" else 8.0, 8.0, 0.93, 1.04)
     _bump(mat, bsdf, noise.outputs["Fac"], 0.15 if look["wall"] == "plaster" else 0.02)
     return mat
 

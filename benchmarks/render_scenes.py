@@ -437,7 +437,7 @@ def _seat_height(piece: Placed, xz: np.ndarray) -> float | None:
 def _sit(poser, piece: Placed, floor_y: float, rng: np.random.Generator):
     """Seat a body on the piece's seat surface (ray cast on its mesh), facing its front, the
     knees bent until the soles reach the floor (or the toes pointing down on a high seat)."""
-    from holoscene.synth.scene import _bisect, _pose_with
+    from holoscene.synth.scene import seat_on_surface
 
     rot = yaw_matrix(torch.tensor(piece.yaw, dtype=torch.float64)).numpy()
     depth_frac = 0.15 if piece.model.category == "chair" else 0.3
@@ -446,27 +446,7 @@ def _sit(poser, piece: Placed, floor_y: float, rng: np.random.Generator):
     seat_y = _seat_height(piece, seat_xz)
     if seat_y is None or not 0.25 < seat_y - floor_y < 0.85:
         return None
-    model = poser.model
-
-    def placed(knee: float, foot: float = 0.0):
-        pose = _pose_with(model, "sitting", {"lowerleg01.L": (0, knee), "lowerleg01.R": (0, knee),
-                                             "foot.L": (0, foot), "foot.R": (0, foot)})
-        verts = poser.world(pose, piece.yaw)
-        seat = verts[poser.regions["seat"]]
-        shift = np.array([seat_xz[0] - seat[:, 0].mean(), seat_y + 0.005 - seat[:, 1].min(),
-                          seat_xz[1] - seat[:, 2].mean()])
-        return pose, shift, verts + shift
-
-    def sole_gap(knee: float, foot: float = 0.0) -> float:
-        return float(placed(knee, foot)[2][poser.regions["soles"], 1].min() - floor_y)
-
-    knee, foot = math.radians(90), 0.0
-    gap = sole_gap(knee)
-    if gap < 0:
-        knee = _bisect(sole_gap, knee, math.radians(145))
-    elif gap > 0:
-        foot = _bisect(lambda a: -sole_gap(knee, a), 0.0, math.radians(50))
-    pose, shift, verts = placed(knee, foot)
+    pose, shift, verts = seat_on_surface(poser, seat_xz, seat_y, piece.yaw, floor_y)
     low = verts[:, 1].min()
     if low < floor_y:
         shift[1] += floor_y - low
@@ -1005,6 +985,8 @@ def main() -> int:
                     help="write image.jpg at this quality instead of image.png (a committed set stays small)")
     ap.add_argument("--no-denoise", action="store_true", help="keep Cycles' image as rendered")
     ap.add_argument("--keep-index", action="store_true", help="keep each scene's object-index pass (index.u16)")
+    ap.add_argument("--skip-existing", action="store_true",
+                    help="leave the seeds whose <id>/gt.json exists as they are (resume a stopped run)")
     args = ap.parse_args()
     if args.count < 1 or args.samples < 1:
         ap.error("--count and --samples must be at least 1")
@@ -1015,6 +997,9 @@ def main() -> int:
     model = get_anny_body()
     args.out.mkdir(parents=True, exist_ok=True)
     for seed in range(args.first_seed, args.first_seed + args.count):
+        if args.skip_existing and (args.out / f"{seed:05d}" / "gt.json").exists():
+            print(f"seed {seed:5d}: exists, skipped", flush=True)
+            continue
         info = render_one(seed, args.out, model, args.samples, tuple(args.size), args.blender, args.keep_index,
                           not args.no_denoise, args.jpeg)
         write_licences(args.out, info["models"])

@@ -24,10 +24,10 @@ from holoscene.body.model import BodyModel, BodyParams
 from holoscene.camera import Intrinsics, world_from_cam
 from holoscene.io import Detections, ObjectDetection, PersonDetection
 from holoscene.metrics import body_object_penetration
-from holoscene.synth.body import sample_shape
 from holoscene.scene.categories import CATEGORIES
 from holoscene.scene.sdf import yaw_matrix
 from holoscene.scene.templates import builtin_templates
+from holoscene.synth.body import sample_shape
 
 logger = logging.getLogger(__name__)
 
@@ -206,22 +206,17 @@ def _pose_with(model: BodyModel, base: str, changes: dict[str, tuple[int, float]
     return pose
 
 
-def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[torch.Tensor, float, np.ndarray] | None:
-    """Seat the body on the object's seat, facing its front, feet on the floor.
+def seat_on_surface(poser: _Poser, seat_xz: np.ndarray, seat_y: float, yaw: float,
+                    floor_y: float) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
+    """Seat the posed body with its seat region centred on world ``seat_xz`` (2,) (x, z) at the
+    height ``seat_y`` (m), turned by ``yaw``, and bend the legs until the soles reach the floor.
 
     The knees bend so that the shins stand upright (or, when the soles would go through the
-    floor, open up to ``max_knee``); when the seat is too high for the legs the feet point down
-    (up to ``max_foot``), as a short person on a high chair reaches the floor with the toes.
-    Only a seat higher than that leaves the feet in the air (benchmark seeds 0-29: two of the
-    ten sitters, by 3.1 and 3.5 cm; with flat feet all ten hung 6.6-15 cm above the floor).
+    floor, open up to 145 degrees); when the seat is too high for the legs the feet point down
+    (up to 50 degrees), as a short person on a high chair reaches the floor with the toes.
+    Returns the pose (free bones x 3), the world shift (3,) that puts it on the seat and the
+    shifted world vertices (V, 3). Used by the synthetic scenes and the rendered benchmark.
     """
-    mesh = placed_mesh(obj.template, obj.centre, obj.size, obj.yaw)
-    rot = yaw_matrix(torch.tensor(obj.yaw, dtype=torch.float64)).numpy()
-    seat_local = np.array([0.0, 0.0, 0.15 * obj.size[2]])
-    seat_xz = obj.centre + rot @ seat_local
-    seat_y = _surface_height(mesh, seat_xz[0], seat_xz[2])
-    if seat_y is None:
-        return None
     model = poser.model
     max_knee, max_foot = math.radians(145), math.radians(50)
 
@@ -230,10 +225,10 @@ def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[tor
         a shift of the body is a shift of its vertices)."""
         pose = _pose_with(model, "sitting", {"lowerleg01.L": (0, knee), "lowerleg01.R": (0, knee),
                                              "foot.L": (0, foot), "foot.R": (0, foot)})
-        verts = poser.world(pose, obj.yaw)
+        verts = poser.world(pose, yaw)
         seat = verts[poser.regions["seat"]]
         shift = np.array([seat_xz[0] - seat[:, 0].mean(), seat_y + 0.005 - seat[:, 1].min(),
-                          seat_xz[2] - seat[:, 2].mean()])
+                          seat_xz[1] - seat[:, 2].mean()])
         return pose, shift, verts + shift
 
     def sole_gap(knee: float, foot: float = 0.0) -> float:
@@ -245,7 +240,23 @@ def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[tor
         knee = _bisect(sole_gap, knee, max_knee)
     elif gap > 0:  # toes down (plantar flexion lowers the soles)
         foot = _bisect(lambda a: -sole_gap(knee, a), 0.0, max_foot)
-    pose, shift, _ = placed(knee, foot)
+    return placed(knee, foot)
+
+
+def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[torch.Tensor, float, np.ndarray] | None:
+    """Seat the body on the object's seat, facing its front, feet on the floor
+    (:func:`seat_on_surface`). Only a seat higher than the legs with the toes down leaves the
+    feet in the air (benchmark seeds 0-29: two of the ten sitters, by 3.1 and 3.5 cm; with flat
+    feet all ten hung 6.6-15 cm above the floor).
+    """
+    mesh = placed_mesh(obj.template, obj.centre, obj.size, obj.yaw)
+    rot = yaw_matrix(torch.tensor(obj.yaw, dtype=torch.float64)).numpy()
+    seat_local = np.array([0.0, 0.0, 0.15 * obj.size[2]])
+    seat_xz = obj.centre + rot @ seat_local
+    seat_y = _surface_height(mesh, seat_xz[0], seat_xz[2])
+    if seat_y is None:
+        return None
+    pose, shift, _ = seat_on_surface(poser, seat_xz[[0, 2]], seat_y, obj.yaw, floor_y)
     low = poser.world(pose, obj.yaw, shift)[:, 1].min()  # the model's own shift, as the scene uses
     if low < floor_y:
         shift[1] += floor_y - low
