@@ -21,7 +21,9 @@ fitted: scenes with a reconstruction; mean |pitch| and |roll| error (degrees) an
 height error (cm) over fitted scenes; 3D IoU (%) of the matched objects (world boxes, as
 benchmarks/scene_fit.py); PJE and p-PJE (mm, camera frame) of the matched people; physics
 check pass rate (%, ``physics_check.check_scene`` on the scene as a reconstruction writes it);
-median seconds per stage.
+median seconds per stage. The same columns per stratum (how many people of the ground truth are
+countable: 0, 1 or 2), and person recall, PJE and p-PJE per interaction of the true person
+(stand, sit, hand_on_table, crouch).
 """
 
 from __future__ import annotations
@@ -165,14 +167,15 @@ def reconstruction_errors(rec, gt: dict, scores: dict, model, check: bool) -> di
                            (np.array(scores["true_objects"][j]["center_world"]),
                             np.array(scores["true_objects"][j]["size"]), scores["true_objects"][j]["yaw"]))
                     for i, j in scores["object_match"].items()]
-    pje, ppje = [], []
+    pje, ppje, truth_index = [], [], []
     for body, det_index in zip(rec.bodies, rec.people_index):
         j = scores["person_match"].get(det_index)
         if j is not None:
             truth = np.array(scores["true_people"][j]["keypoints3d"]["xyz"])
             pje.append(pje_mm(body.keypoints, truth))
             ppje.append(p_pje_mm(body.keypoints, truth))
-    row["pje"], row["ppje"] = pje, ppje
+            truth_index.append(j)
+    row["pje"], row["ppje"], row["pje_truth"] = pje, ppje, truth_index
     if check:
         from scene_fit import check_metrics, physics_scene
 
@@ -227,13 +230,53 @@ def per_category(rows: list[dict]) -> dict[str, tuple[int, int, int]]:
     return {k: tuple(v) for k, v in sorted(out.items())}
 
 
+def people_stratum(row: dict) -> str:
+    """A scene's stratum: how many people of the ground truth are countable (0, 1 or 2)."""
+    n = len(row["true_people"])
+    return f"{n} {'person' if n == 1 else 'people'}"
+
+
+def per_interaction(rows: list[dict]) -> dict[str, dict]:
+    """{interaction of the true person: people, person recall %, PJE and p-PJE (mm) of the
+    matched people in fitted scenes}. Rows saved before ``pje_truth`` existed give no PJE."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        matched = set(r["person_match"].values())
+        for j, person in enumerate(r["true_people"]):
+            cell = out.setdefault(person["interaction"], {"people": 0, "found": 0, "pje": [], "ppje": []})
+            cell["people"] += 1
+            cell["found"] += j in matched
+        if r.get("fitted"):
+            for j, pje, ppje in zip(r.get("pje_truth", []), r["pje"], r["ppje"]):
+                cell = out[r["true_people"][j]["interaction"]]
+                cell["pje"].append(pje)
+                cell["ppje"].append(ppje)
+    return {k: {"people": v["people"], "person_recall": 100 * v["found"] / v["people"], "pje_n": len(v["pje"]),
+                "pje_mm": _mean(v["pje"]), "ppje_mm": _mean(v["ppje"])} for k, v in sorted(out.items())}
+
+
+SUMMARY_COLUMNS = ("scenes", "people", "person_recall", "false_people", "objects", "furn_recall", "furn_precision",
+                   "fitted", "failed", "pitch_deg", "roll_deg", "height_cm", "iou3d", "pje_mm", "ppje_mm", "check_pass")
+
+
+def _summary_line(name: str, s: dict, cols: tuple[str, ...] = SUMMARY_COLUMNS) -> str:
+    return f"{name:28s}" + "".join(f"{s[c]:15.2f}" if isinstance(s[c], float) else f"{s[c]:15d}" for c in cols)
+
+
 def print_tables(results: dict[str, list[dict]]) -> None:
-    cols = ("scenes", "people", "person_recall", "false_people", "objects", "furn_recall", "furn_precision",
-            "fitted", "failed", "pitch_deg", "roll_deg", "height_cm", "iou3d", "pje_mm", "ppje_mm", "check_pass")
-    print(f"{'row':20s}" + "".join(f"{c:>15s}" for c in cols))
+    cols = SUMMARY_COLUMNS
+    print(f"{'row':28s}" + "".join(f"{c:>15s}" for c in cols))
     for name, rows in results.items():
-        s = summarise(rows)
-        print(f"{name:20s}" + "".join(f"{s[c]:15.2f}" if isinstance(s[c], float) else f"{s[c]:15d}" for c in cols))
+        print(_summary_line(name, summarise(rows)))
+    print("\nby stratum: countable people in the scene's ground truth")
+    for name, rows in results.items():
+        for stratum in sorted({people_stratum(r) for r in rows}):
+            print(_summary_line(f"{name} / {stratum}", summarise([r for r in rows if people_stratum(r) == stratum])))
+    print("\nper person by interaction: people, recall %, PJE and p-PJE mm of the matched (n)")
+    for name, rows in results.items():
+        cells = [f"{k} {v['people']}, {v['person_recall']:.0f} %, {v['pje_mm']:.0f} / {v['ppje_mm']:.0f} "
+                 f"({v['pje_n']})" for k, v in per_interaction(rows).items()]
+        print(f"  {name}: " + "; ".join(cells))
     print("\nfurniture per category: ground truth / predictions / matched -> recall %, precision %")
     cats = sorted({c for rows in results.values() for c in per_category(rows)})
     print(f"{'row':20s}" + "".join(f"{c:>26s}" for c in cats))
