@@ -34,6 +34,7 @@ import logging
 import multiprocessing
 import sys
 import time
+import traceback
 from functools import partial
 from pathlib import Path
 
@@ -150,6 +151,7 @@ def run_scene(folder: Path, rows: tuple[str, ...], threads: int, check: bool) ->
             except Exception as exc:  # noqa: BLE001 - a crash is a result: counted as "failed"
                 logging.getLogger("image_fit").warning("%s %s: reconstruct failed: %r", folder.name, row, exc)
                 rec_row["error"] = repr(exc)
+                rec_row["traceback"] = traceback.format_exc()  # saved with --save, for the report
             else:
                 rec_row.update(reconstruction_errors(rec, gt, rec_row, model, check))
         out[row] = rec_row
@@ -184,7 +186,12 @@ def reconstruction_errors(rec, gt: dict, scores: dict, model, check: bool) -> di
         t = time.perf_counter()
         verts = rec.bodies[0].vertices if rec.bodies else None
         faces = model.faces.numpy() if rec.bodies else None
-        result = check_metrics(physics_scene(snap, verts, rec.templates, faces), physics_check.CheckConfig())
+        try:
+            result = check_metrics(physics_scene(snap, verts, rec.templates, faces), physics_check.CheckConfig())
+        except physics_check.SceneInputError as exc:  # the check refuses the scene (a flat box): it fails
+            logging.getLogger("image_fit").warning("%s: the physics check refused the scene: %s", scores["scene"], exc)
+            row["check_error"] = f"{exc} (box sizes {np.round(np.asarray(snap.size), 4).tolist()})"
+            result = {"check_pass": 0.0}
         row["check_pass"] = result["check_pass"]
         row["t_check"] = time.perf_counter() - t
     return row
@@ -214,6 +221,7 @@ def summarise(rows: list[dict]) -> dict:
         "iou3d": 100 * _mean([v for r in fitted for v in r["iou3d"]]),
         "pje_mm": _mean([v for r in fitted for v in r["pje"]]), "ppje_mm": _mean([v for r in fitted for v in r["ppje"]]),
         "check_pass": _mean([r["check_pass"] for r in fitted if "check_pass" in r]),
+        "check_refused": sum("check_error" in r for r in fitted),
     }
 
 
@@ -256,7 +264,8 @@ def per_interaction(rows: list[dict]) -> dict[str, dict]:
 
 
 SUMMARY_COLUMNS = ("scenes", "people", "person_recall", "false_people", "objects", "furn_recall", "furn_precision",
-                   "fitted", "failed", "pitch_deg", "roll_deg", "height_cm", "iou3d", "pje_mm", "ppje_mm", "check_pass")
+                   "fitted", "failed", "pitch_deg", "roll_deg", "height_cm", "iou3d", "pje_mm", "ppje_mm", "check_pass",
+                   "check_refused")
 
 
 def _summary_line(name: str, s: dict, cols: tuple[str, ...] = SUMMARY_COLUMNS) -> str:
