@@ -185,6 +185,25 @@ def extract_model(model: CatalogueModel) -> Path:
     return target
 
 
+def blender_obj(model: CatalogueModel) -> Path:
+    """The OBJ that Blender imports: the extracted one, or, when it has faces of fewer than
+    three vertices (KatorLegaz's cafe-chair has 32), a copy beside it without them. Blender's
+    importer skips such faces but the mesh it leaves crashes Cycles (a segfault in its object
+    sync, seed 16); ``mesh.validate()`` does not repair it. The vertices stay as they are, so
+    the model's bounds and the ground truth do not change (trimesh drops those faces too)."""
+    path = extract_model(model)
+    lines = path.read_text(errors="replace").splitlines(keepends=True)
+    kept = [line for line in lines if not (line.startswith("f ") and len(line.split()) < 4)]
+    if len(kept) == len(lines):
+        return path
+    clean = path.with_name(path.stem + ".blender.obj")
+    if not clean.exists():
+        tmp = clean.with_name(f"{clean.name}.{os.getpid()}")
+        tmp.write_text("".join(kept))
+        tmp.replace(clean)  # atomic: two renderers may clean the same model
+    return clean
+
+
 @lru_cache(maxsize=64)
 def model_mesh(model: CatalogueModel) -> tuple[trimesh.Trimesh, np.ndarray]:
     """The model's mesh in its normalised frame (modelRotation applied: y up, front +z) and the
@@ -790,7 +809,7 @@ def scene_description(scene: Scene, model, folder: Path, samples: int, size: tup
     furniture = []
     for k, p in enumerate(scene.pieces):
         _, to_unit = model_mesh(p.model)
-        furniture.append({"obj": str(extract_model(p.model)), "key": p.model.key, "pass_index": k + 1,
+        furniture.append({"obj": str(blender_obj(p.model)), "key": p.model.key, "pass_index": k + 1,
                           # raw OBJ coordinates (y up, as the world frame) -> world -> Blender
                           "matrix": (_to_blender_4x4() @ p.local_to_world() @ to_unit).tolist()})
     people = []
