@@ -12,7 +12,12 @@ The detections format (one for the whole project)::
 ``camera_tilt`` is a measured camera pitch and roll (radians, the sign conventions of
 ``result.json``'s ``camera``: pitch > 0 looks down) with its spread ``sigma`` (radians, default
 1 degree), e.g. from a phone's gravity sensor or a levelled tripod. The scene fit then takes it
-as a prior on the camera, weighed against what the boxes and the body say.
+as a prior on the camera, weighed against what the boxes and the body say. Optional keys of
+``camera_tilt``: ``roll_sigma`` (radians, the roll's own spread; default ``sigma``) and
+``source``, where the tilt came from: ``"tilt"`` (measured, the default) or ``"lines"`` (read
+from the image's lines by :mod:`holoscene.detect.vanishing`); ``camera`` may carry ``source``
+too: ``"given"`` (the default) or ``"lines"`` (a focal length read from the image's lines).
+``result.json`` reports both (``camera.source``, ``camera.intrinsics_source``).
 
 OpenPose's own ``{"people": [{"pose_keypoints_2d": [x, y, c, ...]}]}`` is accepted too (it
 then needs ``image_size`` beside it, or the caller passes one). A keypoint with confidence 0 is
@@ -71,6 +76,11 @@ class ObjectDetection:
 #: under a degree when the phone is still, a hand-held shot less
 DEFAULT_TILT_SIGMA = math.radians(1.0)
 MAX_TILT = math.radians(80.0)
+#: ``camera_tilt.source``: measured by the caller (a gravity sensor, a levelled tripod) or read
+#: from the image's lines
+TILT_SOURCES = ("tilt", "lines")
+#: ``camera.source``: the caller's camera, or a focal length read from the image's lines
+CAMERA_SOURCES = ("given", "lines")
 
 
 @dataclass(frozen=True)
@@ -81,6 +91,10 @@ class CameraTilt:
     pitch: float
     roll: float
     sigma: float = DEFAULT_TILT_SIGMA
+    #: the roll's own spread (radians); None: ``sigma``
+    roll_sigma: float | None = None
+    #: where it came from: one of :data:`TILT_SOURCES`
+    source: str = "tilt"
 
 
 @dataclass(frozen=True)
@@ -92,6 +106,8 @@ class Detections:
     objects: tuple[ObjectDetection, ...] = field(default_factory=tuple)
     camera_given: bool = False
     camera_tilt: CameraTilt | None = None
+    #: where the intrinsics came from: "given", "lines" (:data:`CAMERA_SOURCES`) or "default"
+    intrinsics_source: str = "default"
 
 
 def _number(value: Any, where: str) -> float:
@@ -121,7 +137,16 @@ def _camera(raw: Any, width: int, height: int) -> Intrinsics:
         if key not in raw:
             raise InputError(f"camera.{key}", "is required when camera is given")
         values[key] = _number(raw[key], f"camera.{key}")
+    _source(raw, "camera", CAMERA_SOURCES)
     return Intrinsics(width=width, height=height, **values)
+
+
+def _source(raw: dict, where: str, allowed: tuple[str, ...]) -> str:
+    """``raw["source"]`` checked against ``allowed`` (default: the first)."""
+    source = raw.get("source", allowed[0])
+    if source not in allowed:
+        raise InputError(f"{where}.source", f"expected one of {list(allowed)}, got {source!r}")
+    return source
 
 
 def parse_camera_tilt(raw: Any, where: str = "camera_tilt") -> CameraTilt:
@@ -129,9 +154,10 @@ def parse_camera_tilt(raw: Any, where: str = "camera_tilt") -> CameraTilt:
     JSON path named in errors."""
     if not isinstance(raw, dict):
         raise InputError(where, f"expected an object with pitch, roll (and sigma), got {type(raw).__name__}")
-    unknown = sorted(set(raw) - {"pitch", "roll", "sigma"})
+    unknown = sorted(set(raw) - {"pitch", "roll", "sigma", "roll_sigma", "source"})
     if unknown:
-        raise InputError(f"{where}.{unknown[0]}", "unknown key; expected pitch, roll, sigma (radians)")
+        raise InputError(f"{where}.{unknown[0]}", "unknown key; expected pitch, roll, sigma, roll_sigma "
+                                                  "(radians), source")
     values = {}
     for key in ("pitch", "roll"):
         if key not in raw:
@@ -140,10 +166,16 @@ def parse_camera_tilt(raw: Any, where: str = "camera_tilt") -> CameraTilt:
         if abs(values[key]) > MAX_TILT:
             raise InputError(f"{where}.{key}", f"must be within +-{MAX_TILT:.3f} rad (80 degrees), "
                                                f"got {values[key]!r}: degrees given as radians?")
-    sigma = _number(raw.get("sigma", DEFAULT_TILT_SIGMA), f"{where}.sigma")
-    if not 1e-4 <= sigma <= 0.5:
-        raise InputError(f"{where}.sigma", f"must be in [0.0001, 0.5] rad, got {sigma!r}")
-    return CameraTilt(values["pitch"], values["roll"], sigma)
+    spreads = {}
+    for key in ("sigma", "roll_sigma"):
+        value = raw.get(key, DEFAULT_TILT_SIGMA if key == "sigma" else None)
+        if value is None:
+            continue
+        spreads[key] = _number(value, f"{where}.{key}")
+        if not 1e-4 <= spreads[key] <= 0.5:
+            raise InputError(f"{where}.{key}", f"must be in [0.0001, 0.5] rad, got {spreads[key]!r}")
+    return CameraTilt(values["pitch"], values["roll"], spreads["sigma"], spreads.get("roll_sigma"),
+                      _source(raw, where, TILT_SOURCES))
 
 
 def parse_keypoints(raw: Any, fmt: str, where: str, width: int, height: int) -> np.ndarray:
@@ -264,8 +296,9 @@ def parse_detections(raw: Any, image_size: tuple[int, int] | None = None) -> Det
     objects = tuple(_object(o, f"objects[{i}]", width, height) for i, o in enumerate(objects_raw))
     if not people and not objects:
         raise InputError("people", "no person and no object in the detections: nothing to fit")
+    intrinsics_source = _source(raw["camera"], "camera", CAMERA_SOURCES) if camera_given else "default"
     return Detections(intrinsics=intr, people=tuple(people), objects=objects, camera_given=camera_given,
-                      camera_tilt=tilt)
+                      camera_tilt=tilt, intrinsics_source=intrinsics_source)
 
 
 def load_detections(path: str | Path, image_size: tuple[int, int] | None = None) -> Detections:

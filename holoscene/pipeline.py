@@ -115,6 +115,8 @@ def resolve_detections(req: JobRequest) -> Detections:
         raise ModelUnavailableError(
             "no detections were given and the built-in detectors are not installed") from exc
     found = detect.detections_from_image(detect.load_image(req.image))
+    if options.camera_tilt is not None:  # the caller's measured tilt replaces the lines' one
+        found.pop("camera_tilt", None)
     if not found.get("people") and not found.get("objects"):
         raise InputError("image", "the built-in detectors found no person and no furniture in the image; "
                                   "send detections instead")

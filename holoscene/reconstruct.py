@@ -101,6 +101,10 @@ class Reconstruction:
     #: Stage II's log (:func:`holoscene.fit_joint.fit_joint`): body evaluations, the body's depth
     #: rescale, ``body_steps_skipped`` (diverged body steps kept at the last body); {} without Stage II
     stage2_log: dict = field(default_factory=dict)
+    #: where pitch and roll came from (:func:`camera_source`) and the intrinsics ("given",
+    #: "lines" or "default", :attr:`holoscene.io.Detections.intrinsics_source`)
+    camera_source: str = "scene"
+    intrinsics_source: str = "default"
 
 
 def _snapshot(state: SceneState) -> SceneSnapshot:
@@ -120,7 +124,14 @@ def _body_snapshot(model: BodyModel, params: BodyParams) -> BodySnapshot:
 def _tilt_prior(detections: Detections) -> CameraPrior | None:
     """The detections' measured camera tilt as a camera prior of the initialisation, or None."""
     t = detections.camera_tilt
-    return None if t is None else CameraPrior(t.pitch, t.roll, t.sigma, t.sigma)
+    return None if t is None else CameraPrior(t.pitch, t.roll, t.sigma, t.sigma if t.roll_sigma is None else t.roll_sigma)
+
+
+def camera_source(detections: Detections) -> str:
+    """Where the camera's pitch and roll came from: "tilt" (the caller's measured tilt, fused
+    with the scene), "lines" (the image's lines, fused with the scene) or "scene" (the boxes
+    and bodies alone)."""
+    return "scene" if detections.camera_tilt is None else detections.camera_tilt.source
 
 
 def _solids(templates: list[Template], resolution: int) -> TemplateSolids | None:
@@ -212,7 +223,8 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           tuple(templates), scene_init, scene_stage1, _snapshot(state), bodies_stage1,
                           tuple(bodies), None if not fits else model.faces.numpy().astype(np.int64), skipped,
                           timings, config, tuple(f.index for f in fits),
-                          tuple(detections.people[f.index].keypoints for f in fits), stage2_log)
+                          tuple(detections.people[f.index].keypoints for f in fits), stage2_log,
+                          camera_source(detections), detections.intrinsics_source)
 
 
 def _cam_corners(snap: SceneSnapshot) -> np.ndarray:
@@ -248,7 +260,9 @@ def result_json(rec: Reconstruction) -> dict:
     ``objects[i]`` follow the detections' object order: ``detection_index``, ``category`` (the
     canonical one; ``input_category`` as detected), ``template``, ``center`` (camera frame),
     ``center_world``, ``size`` (full extents x, y = up, z), ``yaw`` (radians about world up),
-    ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians).
+    ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians), ``source``
+    of pitch/roll ("tilt", "lines" or "scene", :func:`camera_source`) and ``intrinsics_source``
+    ("given", "lines" or "default").
     ``floor``: ``normal`` (unit, pointing up, camera frame) and ``offset`` (metres) with
     normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height. ``stage2``:
     the joint fit's counters (``body_steps_skipped``: diverged body steps, kept at the last body).
@@ -268,7 +282,8 @@ def result_json(rec: Reconstruction) -> dict:
                    "world": "glTF: +y up, metres, origin at the camera centre",
                    "world_from_camera": rot.tolist()},
         "camera": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width,
-                   "height": intr.height, "pitch": snap.pitch, "roll": snap.roll},
+                   "height": intr.height, "pitch": snap.pitch, "roll": snap.roll, "source": rec.camera_source,
+                   "intrinsics_source": rec.intrinsics_source},
         "floor": {"normal": normal.tolist(), "offset": offset, "floor_y": snap.floor_y},
         "layout": {"center_world": snap.layout_centre.tolist(), "size": snap.layout_size.tolist(), "yaw": 0.0},
         "objects": objects,
