@@ -54,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import physics_check
 from holoscene.body.anny_model import get_anny_body
-from holoscene.camera import world_from_cam
+from holoscene.camera import project, world_from_cam
 from holoscene.fit_body import fit_people
 from holoscene.fit_joint import PHYSICS_TERMS, without
 from holoscene.glb import box_matrix
@@ -92,12 +92,21 @@ def scene_metrics(scene, snap, body, templates, body_faces=None) -> dict:
     if body is not None:
         out["pje_mm"] = 1000 * float(np.linalg.norm(body.keypoints - scene.body_keypoints_cam, axis=1).mean())
         out["v2v_mm"] = 1000 * float(np.linalg.norm(body.vertices - scene.body_vertices_cam, axis=1).mean())
+        out["kp_px"] = keypoint_error_px(body.keypoints, scene.detections.people[0].keypoints, scene.intrinsics)
         rot = world_from_cam(snap.pitch, snap.roll).numpy()
         meshes = [placed_mesh(t.name, snap.centre[k], snap.size[k], snap.yaw[k]) for k, t in enumerate(templates)]
         depth, noncol = body_object_penetration(body.vertices @ rot.T, meshes, body_faces)
         out["pen_cm"], out["noncol"] = 100 * depth, noncol
         out["contact"] = contact_score(body.vertices @ rot.T, meshes)
     return out
+
+
+def keypoint_error_px(keypoints_cam: np.ndarray, detected: np.ndarray, intr) -> float:
+    """Mean pixel distance between the (K, 3) camera-frame keypoints' projections and the
+    (K, 3) detections (u, v, confidence) they were fitted to, over the detected ones."""
+    uv = project(torch.as_tensor(keypoints_cam, dtype=torch.float32), intr).numpy()
+    seen = np.asarray(detected)[:, 2] > 0
+    return float(np.linalg.norm(uv[seen] - np.asarray(detected)[seen, :2], axis=1).mean())
 
 
 #: failure classes of the physics check; "hard" ones no pose choice excuses (issue 16's list)
@@ -193,7 +202,7 @@ def summarise(rows: list[dict]) -> dict:
 
 def print_table(results: dict[str, dict]) -> None:
     cols = ("iou3d", "iou2d", "height_cm", "height_med", "height<=10", "pitch_deg", "roll_deg", "pje_mm",
-            "pje_med", "v2v_mm", "pen_cm", "pen<2cm", "noncol", "contact", "check_pass", "hard_free", "check_s")
+            "pje_med", "v2v_mm", "kp_px", "pen_cm", "pen<2cm", "noncol", "contact", "check_pass", "hard_free", "check_s")
     width = max([24] + [len(name) + 1 for name in results])
     print(f"{'row':{width}s}" + "".join(f"{c:>11s}" for c in cols))
     for name, s in results.items():
@@ -237,6 +246,9 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
             joint=replace(base.joint, object_overlap=factor * base.joint.object_overlap))
     for factor in (10.0, 100.0):
         variants[f"balance x{factor:g}"] = replace(base, joint=replace(base.joint, balance=factor * base.joint.balance))
+    variants["soles: one region each, drawn to objects"] = replace(base, joint=replace(
+        base.joint, sole_parts=False, contact_regions=("soles",) + base.joint.contact_regions))
+    variants["physics in the last 5 rounds"] = replace(base, joint=replace(base.joint, physics_rounds=5))
     variants["init: yaws each on its own"] = replace(base, init=replace(base.init, overlap=None))
     variants["init w/o floor solve"] = replace(base, init=replace(base.init, floor_solve=False))
     return variants

@@ -5,16 +5,18 @@ iterations, 10 Adam scene steps)); object yaws and the camera stay fixed, as in 
 
 - body step: the Stage I objective (pulled toward the winning pose mode) + lambda4 body-ground +
   lambda5 contact + lambda6 body-scene penetration, and our physics terms
-  (:mod:`holoscene.losses.physics`): no vertex below the floor, the support region (both soles,
-  or the seat on the object under it, chosen from the pose: :func:`support_kind`) on its surface,
-  the centre of mass over the centre of pressure; the scene fixed;
+  (:mod:`holoscene.losses.physics`): no vertex below the floor, the support region (the heel and
+  toe halves of both soles, or the seat on the object under it, chosen from the pose:
+  :func:`support_kind`) on its surface, the centre of mass over the centre of pressure; the scene
+  fixed; lambda5 draws the seat, thighs, back and hands to the objects, not the soles;
 - scene step: box centres, sizes and the floor, by lambda1 reprojection, lambda2 object-object
   penetration, our size prior and lambda3 object-ground; every box stands on the floor inside the
   graph, so the boxes' own terms move the floor; penetration moves the objects only in the last
   rounds, and never the floor.
 
-Before the first round the body is rescaled about the camera onto the floor (Stage I gives every
-body the mean height, so its depth is off by the height ratio); after the last, a longer body step
+Before the first round the body is rescaled about the camera onto the floor, or a sitting body
+onto the object under its seat (Stage I gives every body the mean height, so its depth is off by
+the height ratio); after the last, a longer body step
 and the same image-invariant rescale settle a body on its feet onto the floor. Every deviation
 from the paper is a field of :class:`JointFitConfig`; the measurements behind them are in
 ``docs/experiments.md``, the current tables in ``docs/benchmarks.md``.
@@ -26,6 +28,7 @@ import logging
 import math
 import time
 import weakref
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 
 import torch
@@ -91,6 +94,11 @@ class JointFitConfig:
     #: contact dragging furniture toward the body cost 2D and 3D IoU and pressed objects into the
     #: body (benchmarks/scene_fit.py); PROX, whose term this is, keeps the scene fixed.
     contact_moves_scene: bool = False
+    #: which contact regions lambda5 draws toward the objects. Ours: not the soles, whose
+    #: support is the floor (``foot_support``): a standing body's foot drawn to a chair leg beside
+    #: it stayed 13 mm below the floor and the other 30 mm above it, and contact was 80 % of the
+    #: settle's objective (training scene 6 of benchmarks/scene_fit.py; docs/experiments.md).
+    contact_regions: tuple[str, ...] = ("seat", "thighs_back", "back", "hands")
     #: let the body-ground term move the floor (in the scene step) as well as the body. It did
     #: while nothing else moved the floor in Stage II; now the boxes' own terms move it (see the
     #: module docstring) and lambda4 on the floor cost 1.5 points of 3D IoU for 2 mm of PJE.
@@ -126,8 +134,16 @@ class JointFitConfig:
     foot_support: float = 1e6
     #: ... the seat region's lowest point on its seat (a seated body) ...
     seat_support: float = 1e6
+    #: each sole's heel half and toe half on the floor apart (else the sole as one region): the
+    #: lowest points of a whole sole met the floor at the heel alone, so that the support polygon
+    #: the check measures (points within 1 cm) was a few square centimetres
+    sole_parts: bool = True
     #: a seated body's soles go on the floor too when, before the first round, they are this close
     feet_down_m: float = 0.1
+    #: a sitting body's seat: the object under its seat region's centre, the object's footprint
+    #: grown by this much (see :func:`_choose_support`); the body is then rescaled onto that seat,
+    #: not onto the floor (:func:`seat_depth_factor`)
+    seat_search_m: float = 0.1
     support_target_m: float = 0.002
     #: ... and the centre of mass ``balance_margin_m`` inside the support polygon of the points
     #: within ``support_band_m`` of their surface (m^2)
@@ -140,6 +156,10 @@ class JointFitConfig:
     #: ... after a last body step of this many L-BFGS iterations (the physics terms converge
     #: slower than the alternation's short steps)
     settle_iterations: int = 60
+    #: the physics terms act in the body steps of the last this many rounds only (and in the
+    #: settle); the other rounds read the active vertices alone (see :func:`_refresh`), not the
+    #: whole subset that the centre of mass needs
+    physics_rounds: int = 20
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -198,7 +218,7 @@ class _Body:
     diverged: int = 0  # body steps that ended non-finite and were skipped
     support: str = "feet"  # what carries the body: "feet" (the floor) or "seat" (an object)
     feet_down: bool = True  # a seated body's feet reach the floor (their lowest point near it)
-    subset_foot: torch.Tensor | None = None  # (S,) 0 left sole, 1 right sole, -1 neither
+    subset_foot: torch.Tensor | None = None  # (S,) sole part (see _sole_parts), -1 not a sole
     subset_seat: torch.Tensor | None = None  # (S,) bool: seat and back of the thighs
     subset_volume: torch.Tensor | None = None  # (S,) lumped volume (m^3) for the centre of mass
     subset_count: torch.Tensor | None = None  # (S,) vertices each subset vertex stands for
@@ -215,17 +235,19 @@ def _uses_physics(config: JointFitConfig) -> bool:
 
 def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torch.Tensor,
                config: JointFitConfig) -> _Body:
-    contact = torch.unique(torch.cat([model.region_vertex_ids(r) for r in CONTACT_REGIONS]))
+    regions = torch.unique(torch.cat([model.region_vertex_ids(r) for r in CONTACT_REGIONS]))
     sparse = torch.arange(0, model.num_vertices, config.vertex_stride)
-    subset = torch.unique(torch.cat([sparse, contact[::config.contact_stride]]))
-    body = _Body(model, params, terms, subset, torch.isin(subset, contact), rot, subset, torch.isin(subset, contact))
+    subset = torch.unique(torch.cat([sparse, regions[::config.contact_stride]]))
+    contact = torch.isin(subset, torch.cat([model.region_vertex_ids(r) for r in config.contact_regions]
+                                           or [torch.zeros(0, dtype=torch.long)]))
+    body = _Body(model, params, terms, subset, contact, rot, subset, contact)
     if _uses_physics(config):
         with torch.no_grad():
             out = model(params)
             verts = out.vertices[0].double() @ rot.double().T
         body.subset_volume, body.subset_count = LP.sample_weights(verts, model.faces, subset,
                                                                   _nearest_sample(model, subset))
-        body.subset_foot = _sole_sides(model, out, subset)
+        body.subset_foot = _sole_parts(model, out, subset, config.sole_parts)
         seat = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
         body.subset_seat = torch.isin(subset, seat)
     return body
@@ -249,13 +271,25 @@ def _nearest_sample(model: BodyModel, subset: torch.Tensor) -> torch.Tensor:
     return cached[1]
 
 
-def _sole_sides(model: BodyModel, out: BodyOutput, subset: torch.Tensor) -> torch.Tensor:
-    """(S,) 0 / 1 for the subset's sole vertices nearer the left / right ankle, -1 for the rest."""
+def _sole_parts(model: BodyModel, out: BodyOutput, subset: torch.Tensor, halves: bool = True) -> torch.Tensor:
+    """(S,) which part of a sole each subset vertex is on, -1 for the rest: 0 / 1 the left /
+    right sole (nearer that ankle); with ``halves``, 2 * side + 0 for the heel half and + 1 for
+    the toe half (split at the median along the heel-to-big-toe direction of the pose ``out``)."""
     soles = model.region_vertex_ids("soles")
+    verts = out.vertices[0, soles]
     ankles = out.keypoints[0, [INDEX["left_ankle"], INDEX["right_ankle"]]]  # (2, 3)
-    side = torch.cdist(out.vertices[0, soles], ankles).argmin(dim=1)
+    side = torch.cdist(verts, ankles).argmin(dim=1)
+    part = side.clone()
+    if halves:
+        for k, name in enumerate(("left", "right")):
+            on = side == k
+            if not bool(on.any()):
+                continue
+            axis = out.keypoints[0, INDEX[f"{name}_big_toe"]] - out.keypoints[0, INDEX[f"{name}_heel"]]
+            along = verts[on] @ axis
+            part[on] = 2 * k + (along > along.median()).long()
     full = torch.full((model.num_vertices,), -1, dtype=torch.long)
-    full[soles] = side
+    full[soles] = part
     return full[subset]
 
 
@@ -271,10 +305,15 @@ def support_kind(body_mode: str, seat_distance_m: float, seat_height_m: float,
         else "feet"
 
 
-def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitConfig) -> None:
-    """Decide once, from the posed body and the scene before the first round, what carries it."""
+def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitConfig) -> int | None:
+    """Decide once, from the Stage I body and the scene before the first round, what carries
+    the body (``body.support``, ``body.feet_down``); returns the index of the object it sits on,
+    or None. The object must lie under the seat region's centre, its footprint grown by
+    ``seat_search_m`` (the body and the chair are placed apart, each from its own image evidence:
+    a seat 7 cm in front of its chair's box was read as a body sitting on nothing)."""
     if body.subset_seat is None:
-        return
+        return None
+    seat_object = None
     with torch.no_grad():
         verts = body.model(body.params).vertices[0] @ body.rot.T
         seat = verts[body.subset[body.subset_seat]]
@@ -284,15 +323,75 @@ def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitC
             d, _ = sdf_and_normal_to_boxes(seat, state.grids, state.half_extent, centre, size, state.yaw)
             # only an object under the seat can carry it (not the table the person sits at)
             local = torch.einsum("oji,oj->oi", yaw_matrix(state.yaw), seat.mean(dim=0) - centre)  # (O, 3)
-            under = (local[:, [0, 2]].abs() <= size[:, [0, 2]] / 2).all(dim=1)
+            under = (local[:, [0, 2]].abs() <= size[:, [0, 2]] / 2 + config.seat_search_m).all(dim=1)
             if bool(under.any()):
-                dist = float(d[under].min())
+                nearest = torch.where(under, d.min(dim=1).values, torch.full_like(d[:, 0], math.inf))
+                seat_object = int(nearest.argmin())
+                dist = float(nearest[seat_object])
         height = float(seat[:, 1].min() - state.floor_y)
-    body.support = support_kind(mode, dist, height)
+    body.support = support_kind(mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15)
     logger.debug("stage II: pose %s, seat %.3f m from the object under it, %.3f m above the floor: support %s",
                  mode, dist, height, body.support)
-    soles = verts[body.subset[body.subset_foot >= 0]]
-    body.feet_down = float(soles[:, 1].min() - state.floor_y) < config.feet_down_m
+    body.feet_down = _feet_down(body, state, config)
+    return seat_object if body.support == "seat" else None
+
+
+def _feet_down(body: _Body, state: SceneState, config: JointFitConfig) -> bool:
+    with torch.no_grad():
+        soles = body.model(body.params, vertex_ids=body.subset[body.subset_foot >= 0]).vertices[0] @ body.rot.T
+    return float(soles[:, 1].min() - state.floor_y) < config.feet_down_m
+
+
+def seat_depth_factor(seat_points_world: torch.Tensor, signed_distance: Callable[[torch.Tensor], torch.Tensor],
+                      max_log: float, target_m: float = 0.0, count: int = 20, steps: int = 61,
+                      soles_world: torch.Tensor | None = None, floor_y: float = 0.0,
+                      max_below_m: float = 0.03) -> float:
+    """How much farther (> 1) or nearer (< 1) a seated body must be, scaled about the camera (at
+    the world origin; its image unchanged), for its seat region to rest on the object under it.
+
+    The region's bottom, its ``count`` lowest points (world y), must lie ``target_m`` from the
+    object's surface on average. The factors exp(t), t in [-max_log, max_log] on ``steps``
+    points, are tried and the nearest to the target wins (the nearest to 1 among equals); with
+    ``soles_world``, factors that put a sole more than ``max_below_m`` under the floor are out
+    unless every factor does.
+
+    Args:
+        seat_points_world: (P, 3) seat-region vertices (world frame, metres).
+        signed_distance: (N, 3) world points -> (N,) signed distance to the seat object (metres).
+        soles_world: (S, 3) sole vertices (world) or None; floor_y: the floor's height (m).
+    """
+    logs = torch.linspace(-max_log, max_log, steps, dtype=torch.float64)
+    pts = seat_points_world.double()
+    bottom = pts[torch.argsort(pts[:, 1])[:count]]
+    scaled = (logs.exp()[:, None, None] * bottom[None]).reshape(-1, 3)
+    gap = signed_distance(scaled.float()).double().reshape(steps, -1).mean(dim=1)
+    cost = (gap - target_m).abs() + 1e-6 * logs.abs()
+    if soles_world is not None:
+        lowest = float(soles_world.double()[:, 1].min())
+        below = floor_y - logs.exp() * lowest > max_below_m  # (steps,) the scaled soles under the floor
+        if not bool(below.all()):
+            cost = torch.where(below, torch.full_like(cost, math.inf), cost)
+    return float(logs[int(cost.argmin())].exp())
+
+
+def _rescale_onto_seat(body: _Body, state: SceneState, seat_object: int, config: JointFitConfig) -> float:
+    """Rescale a seated body about the camera (:func:`rescale_body`) so that its seat rests on
+    object ``seat_object`` (:func:`seat_depth_factor`); returns the factor."""
+    with torch.no_grad():
+        seat = body.model(body.params, vertex_ids=body.subset[body.subset_seat]).vertices[0] @ body.rot.T
+        o = slice(seat_object, seat_object + 1)
+        centre, size = state.box_centre()[o], state.size()[o]
+
+        def distance(points: torch.Tensor) -> torch.Tensor:
+            return sdf_and_normal_to_boxes(points, state.grids[o], state.half_extent, centre, size,
+                                           state.yaw[o])[0][0]
+
+        soles = body.model(body.params, vertex_ids=body.subset[body.subset_foot >= 0]).vertices[0] @ body.rot.T
+        factor = seat_depth_factor(seat, distance, config.max_rescale, config.support_target_m,
+                                   soles_world=soles, floor_y=float(state.floor_y))
+    if factor != 1.0:
+        body.params = rescale_body(body.model, body.params, factor)
+    return factor
 
 
 def floor_depth_factor(sole_points_world: torch.Tensor, floor_y: float, lowest: int = 20,
@@ -362,7 +461,7 @@ def _refresh(body: _Body, state: SceneState, config: JointFitConfig) -> None:
                                               state.yaw)
             near = dist.min(dim=0).values < config.active_distance_m  # near, or inside at any depth
             keep |= near
-        if body.subset_volume is not None:
+        if body.subset_volume is not None and _uses_physics(config):
             keep[:] = True  # the centre of mass and the support need the whole subset
     body.ids = body.subset[keep]
     body.near = near[keep]
@@ -409,7 +508,7 @@ def _physics_terms(verts_world: torch.Tensor, floor_y: torch.Tensor, body: _Body
         support_heights = torch.where(body.seat, seat_distance, heights)[points]
     else:
         out["foot_support"] = sum(LP.support_gap(heights[body.foot == k], config.support_target_m)
-                                  for k in (0, 1) if bool((body.foot == k).any()))
+                                  for k in range(4) if bool((body.foot == k).any()))
         points, support_heights = soles, heights[soles]
     if config.balance and bool(points.any()):
         com = LP.centre_of_mass(verts_world, body.volume, body.count)
@@ -511,10 +610,15 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         model, fit, terms = body
         rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
         b = _make_body(model, fit.params.detach(), terms, rot, config)
-        if config.body_on_floor:
+        seat_object = _choose_support(b, state, fit.mode, config)
+        if config.body_on_floor and seat_object is not None:
+            rescale = _rescale_onto_seat(b, state, seat_object, config)
+            b.feet_down = _feet_down(b, state, config)
+            logger.debug("stage II: body rescaled by %.3f to sit on object %d", rescale, seat_object)
+        elif config.body_on_floor:
             rescale = _rescale_onto_floor(b, float(state.floor_y), config, lowest=20, target_m=0.0, passes=1)
+            b.feet_down = _feet_down(b, state, config)
             logger.debug("stage II: body rescaled by %.3f to stand on the floor", rescale)
-        _choose_support(b, state, fit.mode, config)
     leaves = [state.centre, state.log_size, state.floor_y]
     state.on_floor = config.objects_on_floor
     for p in leaves:
@@ -523,12 +627,15 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
                             {"params": [state.log_size], "lr": config.lr_log_size},
                             {"params": [state.floor_y], "lr": config.lr_floor}])
     evaluations, body_s, scene_s = 0, 0.0, 0.0
+    no_physics = replace(config, **{t: 0.0 for t in PHYSICS_TERMS})
     for k in range(config.outer_iterations):
+        # the physics terms in the last ``physics_rounds`` rounds only (and in the settle)
+        round_config = config if k >= config.outer_iterations - config.physics_rounds else no_physics
         if b is not None:
-            _refresh(b, state, config)
+            _refresh(b, state, round_config)
         if b is not None and config.optimise_body:
             t = time.perf_counter()
-            evaluations += _body_step(b, state, config)
+            evaluations += _body_step(b, state, round_config)
             body_s += time.perf_counter() - t
         if config.optimise_scene:
             t = time.perf_counter()

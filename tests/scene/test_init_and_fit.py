@@ -247,3 +247,43 @@ def test_support_kind_needs_a_sitting_pose_and_an_object_under_the_seat():
     assert support_kind("sitting", 0.4, 0.45) == "feet"  # far above anything
     assert support_kind("crouching", 0.03, 0.1) == "feet"
     assert support_kind("sitting", 0.03, 0.1) == "feet"  # sitting on the floor
+
+
+def test_seat_depth_factor_puts_the_seat_on_the_object_along_the_rays():
+    from holoscene.fit_joint import seat_depth_factor
+
+    # a seat surface at world y = -0.8 (signed distance y + 0.8 above it); the seat region's 20
+    # lowest points at y = -0.7 and the rest higher: scaled about the camera by 0.8 / 0.7
+    seat = torch.tensor([[0.1, -0.7, 3.0]] * 20 + [[0.0, -0.6, 3.1]] * 30)
+    factor = seat_depth_factor(seat, lambda p: p[:, 1] + 0.8, max_log=0.25)
+    assert factor == pytest.approx(0.8 / 0.7, rel=0.005)
+    # bounded: a seat far below the object goes as far as the bound allows, no farther
+    assert seat_depth_factor(seat, lambda p: p[:, 1] + 3.0, max_log=0.25) == pytest.approx(math.exp(0.25))
+    # already resting on it: the factor stays 1
+    assert seat_depth_factor(seat, lambda p: p[:, 1] + 0.7, max_log=0.25) == pytest.approx(1.0)
+    # soles at y = -1.15 over a floor at -1.2: farther than 1.2 / 1.15 (+ 3 cm) puts them under it
+    soles = torch.tensor([[0.1, -1.15, 2.8]])
+    capped = seat_depth_factor(seat, lambda p: p[:, 1] + 0.8, max_log=0.25, soles_world=soles, floor_y=-1.2)
+    assert 1.0 < capped <= 1.23 / 1.15 and capped > 1.23 / 1.15 - 0.01
+
+
+def test_sole_parts_split_each_sole_into_heel_and_toe_halves(anny_body):
+    from holoscene.body.keypoints import INDEX
+    from holoscene.fit_joint import _sole_parts
+
+    out = anny_body(anny_body.zero_params(1))
+    ids = torch.arange(anny_body.num_vertices)
+    parts = _sole_parts(anny_body, out, ids)
+    soles = anny_body.region_vertex_ids("soles")
+    assert set(parts[soles].tolist()) == {0, 1, 2, 3}
+    assert bool((parts[torch.isin(ids, soles, invert=True)] == -1).all())
+    verts, kp = out.vertices[0], out.keypoints[0]
+    for k, side in enumerate(("left", "right")):
+        heel, toe = verts[parts == 2 * k], verts[parts == 2 * k + 1]
+        assert abs(len(heel) - len(toe)) <= 1  # split at the median
+        # the heel half nearer the heel keypoint, the toe half nearer the big toe, on that foot
+        assert float((heel - kp[INDEX[f"{side}_heel"]]).norm(dim=1).mean()) < \
+            float((toe - kp[INDEX[f"{side}_heel"]]).norm(dim=1).mean())
+        assert float((toe - kp[INDEX[f"{side}_big_toe"]]).norm(dim=1).mean()) < 0.1
+    whole = _sole_parts(anny_body, out, ids, halves=False)
+    assert set(whole[soles].tolist()) == {0, 1}

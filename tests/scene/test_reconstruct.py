@@ -163,7 +163,8 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     from holoscene.fit_body import fit_people
 
     detections = result[0]
-    body_fit = fit_people(detections, model, FAST.body)
+    # fitted in a standing pose, so that the floor carries it (a sitting one goes onto its chair)
+    body_fit = fit_people(detections, model, replace(FAST.body, modes=("standing",)))
     soles = model.region_vertex_ids("soles").numpy()
     out, low_off = {}, None
     for on in (True, False):
@@ -185,6 +186,31 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     # a scaling about the camera by k takes the soles' height y to k y: k = floor / Stage I soles
     assert depth_ratio == pytest.approx(out[False].scene.floor_y / low_off, abs=2e-3)
     assert abs(depth_ratio - 1) > 0.005  # and it moved (the Stage I soles were over 1 cm off)
+
+
+def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
+    """A sitting body over a chair is rescaled about the camera toward the chair, not onto the
+    floor, its image unchanged; no farther than puts its soles 3 cm under the floor (here that
+    bound holds it: its seat stays 3-4 cm above the chair, which Stage II's rounds then meet)."""
+    from holoscene.camera import world_from_cam
+    from holoscene.fit_body import fit_people
+
+    detections = result[0]
+    body_fit = fit_people(detections, model, FAST.body)
+    soles = model.region_vertex_ids("soles").numpy()
+    out = {on: reconstruct(detections, model, replace(FAST, joint=replace(
+        FAST.joint, outer_iterations=0, body_on_floor=on, settle=False)), body_result=body_fit) for on in (True, False)}
+    on = out[True]
+    assert on.stage2_log["support"] == "seat"
+    rot = world_from_cam(on.scene.pitch, on.scene.roll).numpy()
+    low = float((on.bodies[0].vertices[soles] @ rot.T)[:, 1].min() - on.scene.floor_y)
+    assert -0.035 < low < -0.015  # at the bound (one step of the factor search is about 1 cm here)
+    factor = on.stage2_log["body_rescale"]
+    assert factor > 1.0 and out[False].stage2_log["body_rescale"] == 1.0  # farther: the seat was above its chair
+    uv = lambda kp: kp[:, :2] / kp[:, 2:] * on.intrinsics.fx
+    assert np.abs(uv(on.bodies[0].keypoints) - uv(out[False].bodies[0].keypoints)).mean() < 1.5
+    depth_ratio = on.bodies[0].keypoints[:, 2].mean() / out[False].bodies[0].keypoints[:, 2].mean()
+    assert depth_ratio == pytest.approx(factor, abs=5e-3)
 
 
 def test_settle_puts_a_standing_body_on_the_floor_with_its_image_unchanged(model):
