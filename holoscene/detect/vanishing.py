@@ -79,8 +79,8 @@ class VanishingConfig:
     #: spread of log(focal) when the focal length is the default guess (not given, not found)
     default_log_focal_sigma: float = 0.35
     #: searched focal lengths as a multiple of the image width: horizontal fields of view of
-    #: about 28 to 110 degrees
-    focal_range: tuple[float, float] = (0.35, 2.0)
+    #: about 37 to 103 degrees (phones, webcams and compacts; a long telephoto is rare indoors)
+    focal_range: tuple[float, float] = (0.4, 1.5)
     #: horizontal vanishing points tried, best first, for one whose focal length is in range
     horizontal_points: int = 3
     #: fewest inlier segments of a horizontal vanishing point
