@@ -144,6 +144,8 @@ class JointFitConfig:
     #: grown by this much (see :func:`_choose_support`); the body is then rescaled onto that seat,
     #: not onto the floor (:func:`seat_depth_factor`)
     seat_search_m: float = 0.1
+    #: False: a seated body too is rescaled onto the floor alone (the code before 2026-12-17)
+    rescale_onto_seat: bool = True
     support_target_m: float = 0.002
     #: ... and the centre of mass ``balance_margin_m`` inside the support polygon of the points
     #: within ``support_band_m`` of their surface (m^2)
@@ -376,7 +378,10 @@ def seat_depth_factor(seat_points_world: torch.Tensor, signed_distance: Callable
 
 def _rescale_onto_seat(body: _Body, state: SceneState, seat_object: int, config: JointFitConfig) -> float:
     """Rescale a seated body about the camera (:func:`rescale_body`) so that its seat rests on
-    object ``seat_object`` (:func:`seat_depth_factor`); returns the factor."""
+    object ``seat_object`` (:func:`seat_depth_factor`); with its feet down, the geometric mean of
+    that factor and the floor's (:func:`floor_depth_factor`): the seat and the floor weigh alike
+    (on the seat alone the bundled example came 2.5 % nearer than on the floor, and its body
+    then tipped 12 degrees off its chair in the check's simulation). Returns the factor."""
     with torch.no_grad():
         seat = body.model(body.params, vertex_ids=body.subset[body.subset_seat]).vertices[0] @ body.rot.T
         o = slice(seat_object, seat_object + 1)
@@ -389,6 +394,10 @@ def _rescale_onto_seat(body: _Body, state: SceneState, seat_object: int, config:
         soles = body.model(body.params, vertex_ids=body.subset[body.subset_foot >= 0]).vertices[0] @ body.rot.T
         factor = seat_depth_factor(seat, distance, config.max_rescale, config.support_target_m,
                                    soles_world=soles, floor_y=float(state.floor_y))
+        if float(soles[:, 1].min() - state.floor_y) < config.feet_down_m:
+            floor = floor_depth_factor(soles, float(state.floor_y))
+            bound = math.exp(config.max_rescale)
+            factor = math.sqrt(factor * min(bound, max(1.0 / bound, floor)))
     if factor != 1.0:
         body.params = rescale_body(body.model, body.params, factor)
     return factor
@@ -611,7 +620,7 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
         b = _make_body(model, fit.params.detach(), terms, rot, config)
         seat_object = _choose_support(b, state, fit.mode, config)
-        if config.body_on_floor and seat_object is not None:
+        if config.body_on_floor and config.rescale_onto_seat and seat_object is not None:
             rescale = _rescale_onto_seat(b, state, seat_object, config)
             b.feet_down = _feet_down(b, state, config)
             logger.debug("stage II: body rescaled by %.3f to sit on object %d", rescale, seat_object)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from holoscene.cli import main
 from holoscene.fit_body import BodyFitConfig, BodyStage
@@ -190,26 +191,42 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
 
 def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
     """A sitting body over a chair is rescaled about the camera toward the chair, not onto the
-    floor, its image unchanged; no farther than puts its soles 3 cm under the floor (here that
-    bound holds it: its seat stays 3-4 cm above the chair, which Stage II's rounds then meet)."""
+    floor alone: its seat comes nearer the chair than on the floor's factor, its image unchanged,
+    its soles no more than 3 cm under the floor (with its feet down the seat and the floor weigh
+    alike)."""
+    import trimesh
+
     from holoscene.camera import world_from_cam
     from holoscene.fit_body import fit_people
+    from holoscene.synth.scene import placed_mesh
 
     detections = result[0]
     body_fit = fit_people(detections, model, FAST.body)
     soles = model.region_vertex_ids("soles").numpy()
-    out = {on: reconstruct(detections, model, replace(FAST, joint=replace(
-        FAST.joint, outer_iterations=0, body_on_floor=on, settle=False)), body_result=body_fit) for on in (True, False)}
-    on = out[True]
-    assert on.stage2_log["support"] == "seat"
-    rot = world_from_cam(on.scene.pitch, on.scene.roll).numpy()
-    low = float((on.bodies[0].vertices[soles] @ rot.T)[:, 1].min() - on.scene.floor_y)
-    assert -0.035 < low < -0.015  # at the bound (one step of the factor search is about 1 cm here)
-    factor = on.stage2_log["body_rescale"]
-    assert factor > 1.0 and out[False].stage2_log["body_rescale"] == 1.0  # farther: the seat was above its chair
-    uv = lambda kp: kp[:, :2] / kp[:, 2:] * on.intrinsics.fx
-    assert np.abs(uv(on.bodies[0].keypoints) - uv(out[False].bodies[0].keypoints)).mean() < 1.5
-    depth_ratio = on.bodies[0].keypoints[:, 2].mean() / out[False].bodies[0].keypoints[:, 2].mean()
+    seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
+    runs = {"off": {"body_on_floor": False}, "floor": {"rescale_onto_seat": False}, "seat": {}}
+    out = {k: reconstruct(detections, model, replace(FAST, joint=replace(
+        FAST.joint, outer_iterations=0, settle=False, **kw)), body_result=body_fit) for k, kw in runs.items()}
+    seat = out["seat"]
+    assert seat.stage2_log["support"] == "seat" and out["off"].stage2_log["body_rescale"] == 1.0
+
+    def world(r, ids):
+        return r.bodies[0].vertices[ids] @ world_from_cam(r.scene.pitch, r.scene.roll).numpy().T
+
+    def seat_gap(r):  # the mean distance of the seat region's 20 lowest points to the nearest object
+        pts = world(r, seat_ids)
+        bottom = pts[np.argsort(pts[:, 1])[:20]]
+        return min(float(np.abs(trimesh.proximity.ProximityQuery(placed_mesh(
+            t.name, r.scene.centre[k], r.scene.size[k], r.scene.yaw[k])).signed_distance(bottom)).mean())
+            for k, t in enumerate(r.templates))
+
+    floor_factor, factor = out["floor"].stage2_log["body_rescale"], seat.stage2_log["body_rescale"]
+    assert factor > floor_factor * 1.003  # farther than the floor alone: the seat was above its chair
+    assert seat_gap(seat) < seat_gap(out["floor"]) - 0.003
+    assert float(world(seat, soles)[:, 1].min() - seat.scene.floor_y) > -0.03
+    uv = lambda kp: kp[:, :2] / kp[:, 2:] * seat.intrinsics.fx
+    assert np.abs(uv(seat.bodies[0].keypoints) - uv(out["off"].bodies[0].keypoints)).mean() < 1.5
+    depth_ratio = seat.bodies[0].keypoints[:, 2].mean() / out["off"].bodies[0].keypoints[:, 2].mean()
     assert depth_ratio == pytest.approx(factor, abs=5e-3)
 
 
