@@ -25,7 +25,7 @@ from holoscene.scene.boxes import box_corners_world
 
 DATA = Path(os.environ.get("HOLOSCENE_RENDERED_DIR", Path(__file__).parent / "data" / "rendered"))
 SCENES = sorted(p.parent for p in DATA.glob("*/gt.json"))
-EXPECTED_SCENES = int(os.environ.get("HOLOSCENE_RENDERED_COUNT", "12"))
+EXPECTED_SCENES = int(os.environ.get("HOLOSCENE_RENDERED_COUNT", "24"))
 MIN_VISIBLE, MIN_VISIBLE_PX = 0.1, 200  # benchmarks/render_scenes.py's countable()
 BOX_KEYPOINTS = np.array([i for n, i in INDEX.items() if "small_toe" not in n])
 
@@ -78,7 +78,7 @@ def test_keypoints2d_are_the_projections_of_keypoints3d():
             assert xyz.shape == (23, 3) and np.all(xyz[:, 2] > 0.3)
             np.testing.assert_allclose(np.array(person["keypoints2d"]["uv"]), _project(xyz, gt["camera"]), atol=1e-6)
             n += 1
-    assert n >= 12
+    assert n >= 30  # every person of the 24 scenes
 
 
 def test_object_boxes_in_both_frames_agree():
@@ -115,9 +115,9 @@ def test_rendered_visible_boxes_lie_inside_the_projected_boxes():
             checked += 1
             if obj["visible_fraction"] > 0.9:
                 tight.append(iou_2d(obj["bbox"], proj))
-    assert checked >= 30
+    assert checked >= 70  # measured 72
     # a fully visible piece fills much of its box's projection (a wrong focal would not)
-    assert len(tight) >= 4 and np.median(tight) > 0.7, tight  # measured: 4 pieces, median 0.86
+    assert len(tight) >= 12 and np.median(tight) > 0.85, tight  # measured: 13 pieces, median 0.95
 
 
 def test_people_boxes_hold_their_keypoints():
@@ -133,7 +133,7 @@ def test_people_boxes_hold_their_keypoints():
             x1, y1, x2, y2 = person["bbox"]
             held = (uv[:, 0] >= x1 - 4) & (uv[:, 0] <= x2 + 4) & (uv[:, 1] >= y1 - 4) & (uv[:, 1] <= y2 + 4)
             fractions.append(held[inside].mean())
-    assert len(fractions) >= 10
+    assert len(fractions) >= 16  # measured 16
     assert min(fractions) >= 0.9, fractions
 
 
@@ -166,8 +166,8 @@ def _detector_ready() -> None:
 
 
 #: measured on the committed set (README.md there); the assertions allow a little less
-PERSON_RECALL_MIN = 0.3  # measured 5 of 13 (0.385): the detector misses small and cut-off people
-FALSE_PEOPLE_MAX = 0.25  # measured 0.0
+PERSON_RECALL_MIN = 0.3  # measured 10 of 28 (0.357): the detector misses small and cut-off people
+FALSE_PEOPLE_MAX = 0.25  # measured 0.08 (2 false people in 24 images)
 
 
 def test_the_person_detector_finds_the_rendered_people():
@@ -193,7 +193,7 @@ def test_the_person_detector_finds_the_rendered_people():
         false += len(boxes) - len(used)
     recall = found / total
     print(f"person recall {recall:.3f} ({found}/{total}), false people per image {false / len(SCENES):.2f}")
-    assert total >= 12
+    assert total >= 28
     assert recall >= PERSON_RECALL_MIN
     assert false / len(SCENES) <= FALSE_PEOPLE_MAX
 
