@@ -294,13 +294,15 @@ def run_warp(first_set: Path | None) -> dict:
                      "pairs": total, "gave_up": gave_up[kind],
                      "pitch_median": float(np.median(vals[:, 0])) if len(vals) else float("nan"),
                      "roll_median": float(np.median(vals[:, 1])) if len(vals) else float("nan"),
-                     "within_1_5": float(((vals[:, 0] <= 1.5) & (vals[:, 1] <= 1.5)).sum() / max(total, 1))}
+                     "within_1_5": float(((vals[:, 0] <= 1.5) & (vals[:, 1] <= 1.5)).sum() / max(total, 1)),
+                     "within_1_5_answered": float(((vals[:, 0] <= 1.5) & (vals[:, 1] <= 1.5)).mean()) if len(vals)
+                     else float("nan")}
     return out
 
 
 def _print_table(results: dict) -> None:
     print("| set | method | answered | pitch median / mean | roll median / mean | pitch within 1 / 2 / 5 | "
-          "roll within 1 / 2 / 5 | gave up | s / image |")
+          "roll within 1 / 2 / 5 | gave up | CPU s / image |")
     print("|---|---|---|---|---|---|---|---|---|")
     for set_name, rows in results.items():
         for method, r in rows.items():
@@ -346,11 +348,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.warp:
         warp = run_warp(args.dirs[0] if args.dirs else None)
         print("\n| homography test | photos | pairs | gave up | |d pitch| error median | |d roll| error median "
-              "| both within 1.5 deg |")
+              "| both within 1.5 deg (of all / of answered) |")
         print("|---|---|---|---|---|---|---|")
         for kind, r in warp.items():
             print(f"| {kind} | {r['photos']} | {r['pairs']} | {r['gave_up']} | {r['pitch_median']:.2f} | "
-                  f"{r['roll_median']:.2f} | {100 * r['within_1_5']:.0f} % |")
+                  f"{r['roll_median']:.2f} | {100 * r['within_1_5']:.0f} / {100 * r['within_1_5_answered']:.0f} % |")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"rows": results, "scenes": records, "warp": warp}, indent=1))
