@@ -2,12 +2,16 @@
 
 Rendered scene 00006 (tests/data/rendered): a bed fills the image's lower-left corner beside a
 table and a person; with the person's feet as a floor prior the joint solve sent the camera's
-pitch to -2e38 and every box to zero or infinite size, and the reconstruction crashed.
+pitch to -2e38 and every box to zero or infinite size, and the reconstruction crashed. Whether
+this scene's solve diverges is a numerical accident (with numpy 2.4.6 and scipy 1.17.1 it no
+longer does), so the divergence is also forced on it, as it was seen.
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from holoscene.body.anny_model import get_anny_body
 from holoscene.body.model import root_up
@@ -20,7 +24,20 @@ from holoscene.scene.templates import stack_outlines, templates_for
 SCENE = Path(__file__).resolve().parents[1] / "data" / "rendered" / "00006" / "detections_gt.json"
 
 
-def test_diverging_floor_solve_keeps_a_finite_level_camera(caplog):
+@pytest.mark.parametrize("forced", [True, False])
+def test_diverging_floor_solve_keeps_a_finite_level_camera(caplog, monkeypatch, forced):
+    import holoscene.scene.init as init_module
+
+    real = init_module.solve_on_floor
+
+    def diverging(*args, **kwargs):  # the joint solve's output as seen on this scene
+        sol = real(*args, **kwargs)
+        if not args[9]:  # optimise_camera
+            return sol
+        return replace(sol, pitch=-2e38, size=np.full_like(sol.size, np.inf))
+
+    if forced:
+        monkeypatch.setattr(init_module, "solve_on_floor", diverging)
     det = load_detections(SCENE)
     model = get_anny_body()
     fit = fit_people(det, model, BodyFitConfig()).people[0]
@@ -32,7 +49,7 @@ def test_diverging_floor_solve_keeps_a_finite_level_camera(caplog):
     with caplog.at_level("WARNING", logger="holoscene.scene.init"):
         init = initialise_scene(boxes, sizes, det.intrinsics, fit.vertices, fit.keypoints3d, soles,
                                 SceneInitConfig(), stack_outlines(templates), root_up(model, fit.params))
-    assert "diverged" in caplog.text
+    assert ("diverged" in caplog.text) or not forced
     assert np.all(np.isfinite(init.centre)) and np.all(init.size > 0.05) and np.all(init.size < 5.0)
     assert abs(init.pitch) < 0.6 and abs(init.roll) < 0.2
     assert -3.0 < init.floor_y < -0.3
