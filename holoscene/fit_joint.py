@@ -34,7 +34,14 @@ from dataclasses import asdict, dataclass, replace
 import torch
 
 from holoscene.body.keypoints import INDEX
-from holoscene.body.model import CONTACT_REGIONS, BodyModel, BodyOutput, BodyParams, rescale_body
+from holoscene.body.model import (
+    CONTACT_REGIONS,
+    BodyModel,
+    BodyOutput,
+    BodyParams,
+    axis_angle_to_matrix,
+    rescale_body,
+)
 from holoscene.camera import Intrinsics, world_from_cam
 from holoscene.errors import FitError
 from holoscene.fit_body import (
@@ -162,6 +169,11 @@ class JointFitConfig:
     #: settle); the other rounds read the active vertices alone (see :func:`_refresh`), not the
     #: whole subset that the centre of mass needs
     physics_rounds: int = 20
+    #: before the settle, lean a body on its feet about its support centre around the floor axis
+    #: across the camera ray until its centre of mass is over the support along the ray
+    #: (:func:`lean_over_support`): the direction one image hardly shows. An experiment, off:
+    #: measured on four training seeds only (docs/experiments.md)
+    lean_before_settle: bool = False
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -433,6 +445,59 @@ def _physics_summary(body: _Body, state: SceneState, config: JointFitConfig) -> 
     return {f"{k}_mm": round(1000 * math.sqrt(max(float(terms[k]), 0.0)), 2) for k in PHYSICS_TERMS if k in terms}
 
 
+def lean_over_support(com_world: torch.Tensor, sole_points_world: torch.Tensor,
+                      band_m: float = 0.01) -> tuple[torch.Tensor, torch.Tensor]:
+    """The lean that puts a standing body's centre of mass over its support along the camera ray.
+
+    The pivot is the mean of the sole points within ``band_m`` of the lowest; the axis is the
+    horizontal one across the ray from the camera (the world origin) to the pivot; the angle
+    brings the centre of mass's offset along that ray to zero at its height above the pivot.
+    A body turned so about its feet keeps nearly its image: its points move toward or away from
+    the camera.
+
+    Args:
+        com_world: (3,) centre of mass (world, metres). sole_points_world: (S, 3) sole vertices.
+
+    Returns:
+        (3,) the rotation vector (world frame, radians) and (3,) the pivot (world).
+    """
+    pts = sole_points_world.double()
+    pivot = pts[pts[:, 1] <= pts[:, 1].min() + band_m].mean(dim=0)
+    ray = pivot.clone()
+    ray[1] = 0.0
+    if float(ray.norm()) < 1e-9:
+        return torch.zeros(3, dtype=torch.float64), pivot
+    ray = ray / ray.norm()
+    along = float((com_world.double() - pivot) @ ray)
+    height = float(com_world[1] - pivot[1])
+    axis = torch.linalg.cross(torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64), ray)
+    return axis * -math.atan2(along, max(height, 1e-3)), pivot
+
+
+def _lean(body: _Body, state: SceneState) -> float:
+    """Turn the body about its feet by :func:`lean_over_support` (global orientation and
+    translation, camera frame); returns the angle (radians)."""
+    with torch.no_grad():
+        verts = body.model(body.params, vertex_ids=body.subset).vertices[0].double() @ body.rot.double().T
+        com = LP.centre_of_mass(verts, body.subset_volume.double(), body.subset_count.double())
+        rotvec, pivot = lean_over_support(com, verts[body.subset_foot >= 0])
+        rot = body.rot.double()
+        turn = rot.T @ axis_angle_to_matrix(rotvec) @ rot  # the same turn in the camera frame
+        pivot_cam = rot.T @ pivot
+        p = body.params
+        orient = turn @ axis_angle_to_matrix(p.global_orient[0].double())
+        body.params = p.with_(global_orient=_rotvec(orient).to(p.global_orient.dtype)[None],
+                              transl=(turn @ (p.transl[0].double() - pivot_cam) + pivot_cam).to(p.transl.dtype)[None])
+    return float(rotvec.norm())
+
+
+def _rotvec(matrix: torch.Tensor) -> torch.Tensor:
+    """(3, 3) rotation -> (3,) rotation vector."""
+    from scipy.spatial.transform import Rotation
+
+    return torch.as_tensor(Rotation.from_matrix(matrix.numpy()).as_rotvec())
+
+
 def _rescale_onto_floor(body: _Body, floor_y: float, config: JointFitConfig, lowest: int, target_m: float,
                         passes: int) -> float:
     """Rescale the body about the camera (its image unchanged, :func:`rescale_body`) so that the
@@ -656,6 +721,8 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
     settle = 1.0
     if b is not None and config.settle and config.settle_iterations and config.optimise_body and _uses_physics(config):
         t = time.perf_counter()
+        if config.lean_before_settle and b.support == "feet":
+            logger.debug("stage II: body leant %.1f deg over its feet", math.degrees(_lean(b, state)))
         _refresh(b, state, config)
         evaluations += _body_step(b, state, replace(config, body_iterations=config.settle_iterations))
         body_s += time.perf_counter() - t

@@ -287,3 +287,23 @@ def test_sole_parts_split_each_sole_into_heel_and_toe_halves(anny_body):
         assert float((toe - kp[INDEX[f"{side}_big_toe"]]).norm(dim=1).mean()) < 0.1
     whole = _sole_parts(anny_body, out, ids, halves=False)
     assert set(whole[soles].tolist()) == {0, 1}
+
+
+def test_lean_over_support_brings_the_centre_of_mass_over_the_feet_along_the_ray():
+    from holoscene.body.model import axis_angle_to_matrix
+    from holoscene.fit_joint import lean_over_support
+
+    floor = -1.4
+    soles = torch.tensor([[0.5, floor, -3.0], [0.7, floor, -3.0], [0.6, floor + 0.005, -3.2],
+                          [0.6, floor + 0.05, -3.1]], dtype=torch.float64)  # the last one off the band
+    pivot = soles[:3].mean(dim=0)
+    ray = torch.tensor([pivot[0], 0.0, pivot[2]]) / torch.tensor([pivot[0], 0.0, pivot[2]]).norm()
+    side = torch.linalg.cross(torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64), ray)
+    com = pivot + 0.12 * ray + 0.03 * side + torch.tensor([0.0, 0.9, 0.0], dtype=torch.float64)
+    rotvec, got_pivot = lean_over_support(com, soles)
+    assert torch.allclose(got_pivot, pivot)
+    assert float(rotvec.norm()) == pytest.approx(math.atan2(0.12, 0.9), rel=1e-6)
+    moved = axis_angle_to_matrix(rotvec) @ (com - pivot)
+    assert float(moved @ ray) == pytest.approx(0.0, abs=1e-9)  # over the support along the ray
+    assert float(moved @ side) == pytest.approx(0.03, abs=1e-9)  # across it untouched
+    assert float(rotvec @ torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)) == pytest.approx(0.0, abs=1e-12)
