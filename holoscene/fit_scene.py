@@ -70,6 +70,12 @@ class SceneFitConfig:
         return asdict(self)
 
 
+#: the least initial extent of a box, as a fraction of its category's prior: the initialiser gave
+#: a cabinet cut by the image's border a height of 7e-9 m (rendered scene 00001 without its
+#: camera); in log space it never grew back, and the physics check refused the flat mesh
+MIN_SIZE_FRACTION = 0.25
+
+
 class SceneState:
     """The scene's tensors (leaves the optimisers own) and its fixed per-object data.
 
@@ -89,7 +95,8 @@ class SceneState:
                  boxes_2d: np.ndarray, resolution: int, cells_per_axis: int, overlap_samples: int = 400) -> None:
         f32 = torch.float32
         self.centre = torch.tensor(init.centre, dtype=f32)
-        self.log_size = torch.tensor(np.log(init.size), dtype=f32)
+        floor = MIN_SIZE_FRACTION * np.asarray(prior_size, dtype=np.float64).reshape(-1, 3)
+        self.log_size = torch.tensor(np.log(np.maximum(init.size, floor)), dtype=f32)
         self.yaw = torch.tensor(init.yaw, dtype=f32)
         self.pitch = torch.tensor(init.pitch, dtype=f32)
         self.roll = torch.tensor(init.roll, dtype=f32)

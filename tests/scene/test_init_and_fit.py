@@ -307,3 +307,15 @@ def test_lean_over_support_brings_the_centre_of_mass_over_the_feet_along_the_ray
     assert float(moved @ ray) == pytest.approx(0.0, abs=1e-9)  # over the support along the ray
     assert float(moved @ side) == pytest.approx(0.03, abs=1e-9)  # across it untouched
     assert float(rotvec @ torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_flat_initial_box_starts_at_a_quarter_of_its_prior():
+    from holoscene.fit_scene import MIN_SIZE_FRACTION
+
+    centre, boxes = _scene(SIZES[:2], XZ[:2], YAWS[:2])
+    flat = np.array(SIZES[:2], float)
+    flat[1, 1] = 7e-9  # as the initialiser gave a cabinet cut by the image's border
+    state = _state(centre, flat, boxes, YAWS[:2], FLOOR, prior=SIZES[:2])
+    size = state.size().numpy()
+    assert size[1, 1] == pytest.approx(MIN_SIZE_FRACTION * SIZES[1][1], rel=1e-5)
+    np.testing.assert_allclose(size[0], SIZES[0], rtol=1e-5)  # an ordinary box is untouched
