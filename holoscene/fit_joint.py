@@ -346,14 +346,18 @@ def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitC
     body.support = support_kind(mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15)
     logger.debug("stage II: pose %s, seat %.3f m from the object under it, %.3f m above the floor: support %s",
                  mode, dist, height, body.support)
-    body.feet_down = _feet_down(body, state, config)
     return seat_object if body.support == "seat" else None
 
 
-def _feet_down(body: _Body, state: SceneState, config: JointFitConfig) -> bool:
+def _soles_world(body: _Body) -> torch.Tensor:
+    """(S, 3) the subset's sole vertices (world frame) of the body as it is."""
     with torch.no_grad():
-        soles = body.model(body.params, vertex_ids=body.subset[body.subset_foot >= 0]).vertices[0] @ body.rot.T
-    return float(soles[:, 1].min() - state.floor_y) < config.feet_down_m
+        return body.model(body.params, vertex_ids=body.subset[body.subset_foot >= 0]).vertices[0] @ body.rot.T
+
+
+def _feet_down(soles_world: torch.Tensor, floor_y: float, config: JointFitConfig) -> bool:
+    """Whether a body's lowest sole point is within ``feet_down_m`` of the floor."""
+    return float(soles_world[:, 1].min()) - floor_y < config.feet_down_m
 
 
 def seat_depth_factor(seat_points_world: torch.Tensor, signed_distance: Callable[[torch.Tensor], torch.Tensor],
@@ -403,10 +407,10 @@ def _rescale_onto_seat(body: _Body, state: SceneState, seat_object: int, config:
             return sdf_and_normal_to_boxes(points, state.grids[o], state.half_extent, centre, size,
                                            state.yaw[o])[0][0]
 
-        soles = body.model(body.params, vertex_ids=body.subset[body.subset_foot >= 0]).vertices[0] @ body.rot.T
+        soles = _soles_world(body)
         factor = seat_depth_factor(seat, distance, config.max_rescale, config.support_target_m,
                                    soles_world=soles, floor_y=float(state.floor_y))
-        if float(soles[:, 1].min() - state.floor_y) < config.feet_down_m:
+        if _feet_down(soles, float(state.floor_y), config):
             floor = floor_depth_factor(soles, float(state.floor_y))
             bound = math.exp(config.max_rescale)
             factor = math.sqrt(factor * min(bound, max(1.0 / bound, floor)))
@@ -687,12 +691,12 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         seat_object = _choose_support(b, state, fit.mode, config)
         if config.body_on_floor and config.rescale_onto_seat and seat_object is not None:
             rescale = _rescale_onto_seat(b, state, seat_object, config)
-            b.feet_down = _feet_down(b, state, config)
             logger.debug("stage II: body rescaled by %.3f to sit on object %d", rescale, seat_object)
         elif config.body_on_floor:
             rescale = _rescale_onto_floor(b, float(state.floor_y), config, lowest=20, target_m=0.0, passes=1)
-            b.feet_down = _feet_down(b, state, config)
             logger.debug("stage II: body rescaled by %.3f to stand on the floor", rescale)
+        if b.subset_foot is not None:  # the physics terms' bodies only
+            b.feet_down = _feet_down(_soles_world(b), float(state.floor_y), config)
     leaves = [state.centre, state.log_size, state.floor_y]
     state.on_floor = config.objects_on_floor
     for p in leaves:

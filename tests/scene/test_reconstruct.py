@@ -298,3 +298,13 @@ def test_a_diverged_stage2_body_step_is_skipped_not_fatal(model, monkeypatch, ca
     assert np.array_equal(rec.bodies[0].vertices, rec.bodies_stage1[0].vertices)
     assert sum("body step skipped" in r.getMessage() for r in caplog.records) == 3
     assert result_json(rec)["stage2"]["body_steps_skipped"] == 3
+
+
+def test_stage2_without_the_physics_terms_still_rescales_the_body(result, model):
+    """With every physics term off (the benchmark's 'w/o physics terms, settle' row) the body has
+    no sole parts; the opening rescale still runs and the fit ends."""
+    from holoscene.fit_joint import PHYSICS_TERMS
+
+    joint = replace(FAST.joint, outer_iterations=1, settle=False, **{t: 0.0 for t in PHYSICS_TERMS})
+    rec = reconstruct(result[0], model, replace(FAST, joint=joint))
+    assert abs(rec.stage2_log["body_rescale"] - 1.0) > 1e-3 and rec.stage2_log["physics"] == {}
