@@ -19,9 +19,11 @@ several people come out when the detector sees several faces. Output keypoints a
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +34,7 @@ from holoscene.detect.crop import (
     rotated_square_matrix,
     warp,
 )
+from holoscene.detect.multipose import MovenetPerson, MultiposeConfig, detect_multipose
 from holoscene.detect.runtime import load_model
 from holoscene.detect.ssd import (
     AnchorSpec,
@@ -54,6 +57,48 @@ ROI_SCALE = 2.5
 LANDMARK_MODELS = {"lite": "pose_landmark_lite.tflite", "full": "pose_landmark_full.tflite",
                    "heavy": "pose_landmark_heavy.tflite"}
 
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """How BlazePose and MoveNet multipose decide together who stands in the photo.
+
+    A person is kept when two cues agree, or when one cue alone is strong:
+
+    1. a BlazePose person and a MoveNet person *agree* when their keypoint boxes overlap by
+       ``match_iou`` or more, or their shared keypoints lie within ``match_distance`` of the
+       MoveNet keypoint box's longer side on average; the pair stands when MoveNet's score is
+       ``agree_movenet_score`` or more (BlazePose's own thresholds of :class:`PoseConfig` apply);
+    2. a BlazePose person no MoveNet person agrees with stands alone when its pose-presence score
+       is ``alone_blazepose_score`` or more;
+    3. a MoveNet person no BlazePose person agrees with, of score ``crop_movenet_score`` or more,
+       gets BlazePose's landmark model run on a crop around it; when that finds a pose that
+       agrees with MoveNet's keypoints, the person stands with BlazePose's 33 keypoints;
+    4. otherwise it stands with MoveNet's 17 keypoints alone when its score is
+       ``alone_movenet_score`` or more.
+
+    Attributes:
+        movenet: MoveNet's own settings (its ``min_score`` bounds every score here from below).
+        match_iou, match_distance: the agreement tests of 1 and 3 (IoU; fraction of the side).
+        min_keypoint_score: a MoveNet keypoint counts (boxes, agreement, crops) from this score.
+    """
+
+    movenet: MultiposeConfig = field(default_factory=MultiposeConfig)
+    match_iou: float = 0.4
+    match_distance: float = 0.15
+    agree_movenet_score: float = 0.15
+    alone_blazepose_score: float = 0.95
+    crop_movenet_score: float = 0.2
+    alone_movenet_score: float = 0.5
+    min_keypoint_score: float = 0.2
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not 0.0 <= v <= 1.0:
+                raise ValueError(f"{f.name} must be in [0, 1], got {v}")
+
 
 @dataclass(frozen=True)
 class PoseConfig:
@@ -70,6 +115,8 @@ class PoseConfig:
         max_working_side: a larger photo is first shrunk to this longer side (the models see
             at most 256 px of it anyway; this bounds the cost of 12-megapixel photos).
         num_threads: TFLite threads.
+        fusion: how MoveNet multipose confirms, adds and rejects people (:class:`FusionConfig`);
+            None runs BlazePose alone.
     """
 
     landmark_model: str = "full"
@@ -81,6 +128,7 @@ class PoseConfig:
     heatmap_kernel: int = 7
     max_working_side: int = 1600
     num_threads: int = 2
+    fusion: FusionConfig | None = field(default_factory=FusionConfig)
 
     def __post_init__(self) -> None:
         if self.landmark_model not in LANDMARK_MODELS:
@@ -116,8 +164,14 @@ class PersonKeypoints:
         presence: (33,) probability that each landmark lies inside the image (MediaPipe's
             "presence").
         score: the pose-presence score of the landmark model, in [0, 1].
-        region: the detector's region the landmarks were computed in.
-        format: always "mediapipe33" (the detections format's name for this order).
+        region: the detector's region the landmarks were computed in (for a person found by
+            MoveNet: the crop around it).
+        format: always "mediapipe33" (the detections format's name for this order); a person
+            with MoveNet's keypoints alone has its 17 COCO points in their MediaPipe rows and
+            confidence 0 in the 16 others.
+        sources: the detectors that found the person: "blazepose" (on the whole image),
+            "movenet", "blazepose-crop" (BlazePose on a crop around MoveNet's person).
+        scores: each source's score in [0, 1] (BlazePose: pose presence; MoveNet: person score).
     """
 
     keypoints: np.ndarray
@@ -125,6 +179,8 @@ class PersonKeypoints:
     score: float
     region: PoseRegion
     format: str = "mediapipe33"
+    sources: tuple[str, ...] = ("blazepose",)
+    scores: dict[str, float] = field(default_factory=dict)
 
 
 def _region_from_alignment(hip: np.ndarray, scale_pt: np.ndarray, score: float) -> PoseRegion:
@@ -204,7 +260,8 @@ def landmarks_in_region(image: np.ndarray, region: PoseRegion, config: PoseConfi
         xy = refine_with_heatmap(xy, out["Identity_3"][0], config.heatmap_kernel)
     pts = apply_matrix(matrix, xy * LANDMARK_SIZE)
     keypoints = np.column_stack([pts, sigmoid(raw[:, 3])])
-    return PersonKeypoints(keypoints=keypoints, presence=sigmoid(raw[:, 4]), score=score, region=region)
+    return PersonKeypoints(keypoints=keypoints, presence=sigmoid(raw[:, 4]), score=score, region=region,
+                           scores={"blazepose": score})
 
 
 def _keypoint_box(person: PersonKeypoints) -> np.ndarray:
@@ -220,13 +277,19 @@ def scale_person(person: PersonKeypoints, k: float) -> PersonKeypoints:
     kps[:, :2] *= k
     r = person.region
     region = PoseRegion(center=r.center * k, side=r.side * k, angle=r.angle, score=r.score)
-    return PersonKeypoints(keypoints=kps, presence=person.presence, score=person.score, region=region)
+    return dataclasses.replace(person, keypoints=kps, region=region)
 
 
 def detect_people_rgb(image: np.ndarray, config: PoseConfig) -> list[PersonKeypoints]:
-    """Both stages on a validated (H, W, 3) uint8 image; duplicates removed, best detection first."""
+    """People in a validated (H, W, 3) uint8 image, best first: BlazePose's (both stages,
+    duplicates removed) and, with ``config.fusion``, decided together with MoveNet multipose
+    (:class:`FusionConfig`)."""
     small, k = downscale(image, config.max_working_side)
-    return [scale_person(p, k) for p in _detect_people_small(small, config)]
+    if config.fusion is None:
+        people = _detect_people_small(small, config)
+    else:
+        people = fuse_people(gather_candidates(small, config), config)
+    return [scale_person(p, k) for p in people]
 
 
 def _detect_people_small(image: np.ndarray, config: PoseConfig) -> list[PersonKeypoints]:
@@ -240,3 +303,179 @@ def _detect_people_small(image: np.ndarray, config: PoseConfig) -> list[PersonKe
             continue
         people.append(person)
     return people
+
+
+# ---------------------------------------------------------------- BlazePose + MoveNet
+
+#: MediaPipe row of each COCO-17 keypoint (nose, eyes, ears, shoulders, elbows, wrists, hips,
+#: knees, ankles).
+COCO_IN_MEDIAPIPE = np.array([0, 2, 5, 7, 8, 11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28])
+
+
+@dataclass(frozen=True)
+class PeopleCandidates:
+    """What the detectors saw in one image, before :func:`fuse_people` decides.
+
+    Attributes:
+        blazepose: BlazePose's people on the whole image (its thresholds, duplicates removed).
+        movenet: MoveNet's people (score >= its ``min_score``), best first.
+        crops: for each MoveNet person, BlazePose on a crop around it, or None (not agreeing with
+            MoveNet's keypoints, no pose found, or not tried: the person agreed with a BlazePose
+            person or its score was under ``crop_movenet_score``).
+    """
+
+    blazepose: tuple[PersonKeypoints, ...]
+    movenet: tuple[MovenetPerson, ...]
+    crops: tuple[PersonKeypoints | None, ...]
+
+
+def movenet_keypoint_box(person: MovenetPerson, min_score: float) -> np.ndarray:
+    """(4,) box of the keypoints of score >= ``min_score`` (MoveNet's own box when under 2)."""
+    ok = person.keypoints[:, 2] >= min_score
+    if ok.sum() < 2:
+        return person.box.copy()
+    pts = person.keypoints[ok, :2]
+    return np.concatenate([pts.min(0), pts.max(0)])
+
+
+def blazepose_keypoint_box(person: PersonKeypoints, min_visibility: float = 0.5) -> np.ndarray:
+    """(4,) box of the COCO keypoints of visibility >= ``min_visibility`` (all when under 2)."""
+    kps = person.keypoints[COCO_IN_MEDIAPIPE]
+    ok = kps[:, 2] >= min_visibility
+    pts = kps[ok, :2] if ok.sum() >= 2 else kps[:, :2]
+    return np.concatenate([pts.min(0), pts.max(0)])
+
+
+def keypoint_distance(blaze: PersonKeypoints, move: MovenetPerson, min_score: float) -> float:
+    """Mean distance between the COCO keypoints both detectors see (BlazePose visibility >= 0.5,
+    MoveNet score >= ``min_score``), over the MoveNet keypoint box's longer side; inf under 3."""
+    b = blaze.keypoints[COCO_IN_MEDIAPIPE]
+    ok = (b[:, 2] >= 0.5) & (move.keypoints[:, 2] >= min_score)
+    if ok.sum() < 3:
+        return math.inf
+    box = movenet_keypoint_box(move, min_score)
+    side = max(box[2] - box[0], box[3] - box[1], 1.0)
+    return float(np.mean(np.hypot(*(b[ok, :2] - move.keypoints[ok, :2]).T)) / side)
+
+
+def agree(blaze: PersonKeypoints, move: MovenetPerson, fusion: FusionConfig) -> bool:
+    """Whether a BlazePose and a MoveNet person are the same person (see :class:`FusionConfig`)."""
+    iou = iou_one_to_many(blazepose_keypoint_box(blaze), movenet_keypoint_box(move, fusion.min_keypoint_score)[None])[0]
+    return bool(iou >= fusion.match_iou or
+                keypoint_distance(blaze, move, fusion.min_keypoint_score) <= fusion.match_distance)
+
+
+def region_from_movenet(person: MovenetPerson, min_score: float) -> PoseRegion:
+    """A BlazePose ROI around a MoveNet person: centred on its hips (its box's centre when no hip
+    is seen), upright along hips -> shoulders, side ROI_SCALE x the farthest keypoint's distance
+    from the centre x 1.15 (the head's top lies past the eyes), or 1.25 x the box's longer side."""
+    k = person.keypoints
+    seen = k[:, 2] >= min_score
+    hips, shoulders = [11, 12], [5, 6]
+    box = person.box
+    if seen[hips].any():
+        centre = k[hips][seen[hips], :2].mean(0)
+        radius = 1.15 * float(np.max(np.hypot(*(k[seen, :2] - centre).T)))
+    else:
+        centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
+        radius = 0.0
+    radius = max(radius, 0.5 * max(box[2] - box[0], box[3] - box[1]))
+    angle = 0.0
+    if seen[hips].any() and seen[shoulders].any():
+        d = k[shoulders][seen[shoulders], :2].mean(0) - centre
+        angle = math.atan2(d[0], -d[1])
+    return PoseRegion(center=centre, side=ROI_SCALE * radius, angle=angle, score=person.score)
+
+
+def _matches(blaze: tuple[PersonKeypoints, ...], move: tuple[MovenetPerson, ...],
+             fusion: FusionConfig) -> list[int | None]:
+    """For each MoveNet person, the BlazePose person it is paired with (greedy, best MoveNet
+    first, by keypoint-box IoU among the agreeing ones) or None."""
+    taken: set[int] = set()
+    pairs: list[int | None] = []
+    for m in move:
+        box = movenet_keypoint_box(m, fusion.min_keypoint_score)
+        best, best_iou = None, -1.0
+        for i, b in enumerate(blaze):
+            if i in taken or not agree(b, m, fusion):
+                continue
+            iou = float(iou_one_to_many(blazepose_keypoint_box(b), box[None])[0])
+            if iou > best_iou:
+                best, best_iou = i, iou
+        if best is not None:
+            taken.add(best)
+        pairs.append(best)
+    return pairs
+
+
+def crop_person(image: np.ndarray, move: MovenetPerson, config: PoseConfig) -> PersonKeypoints | None:
+    """BlazePose's landmark model on a crop around a MoveNet person, kept when its keypoints
+    agree with MoveNet's (``match_distance``); None otherwise."""
+    fusion = config.fusion or FusionConfig()
+    person = landmarks_in_region(image, region_from_movenet(move, fusion.min_keypoint_score), config)
+    if person is None or keypoint_distance(person, move, fusion.min_keypoint_score) > fusion.match_distance:
+        return None
+    return person
+
+
+def gather_candidates(image: np.ndarray, config: PoseConfig) -> PeopleCandidates:
+    """Run BlazePose and MoveNet on an (H, W, 3) uint8 image, and BlazePose on a crop around
+    each MoveNet person of score >= ``crop_movenet_score`` that no BlazePose person agrees with.
+
+    Raises:
+        ModelUnavailableError: a model or the runtime is missing.
+    """
+    fusion = config.fusion or FusionConfig()
+    blaze = tuple(_detect_people_small(image, config))
+    move = tuple(detect_multipose(image, fusion.movenet))
+    crops = tuple(crop_person(image, m, config) if pair is None and m.score >= fusion.crop_movenet_score else None
+                  for m, pair in zip(move, _matches(blaze, move, fusion)))
+    return PeopleCandidates(blaze, move, crops)
+
+
+def movenet_as_mediapipe(person: MovenetPerson, min_score: float) -> PersonKeypoints:
+    """A MoveNet person in the MediaPipe-33 layout: its COCO points (score as visibility, 0 under
+    ``min_score``) in their rows, confidence 0 elsewhere."""
+    kps = np.zeros((NUM_LANDMARKS, 3))
+    kps[COCO_IN_MEDIAPIPE] = person.keypoints
+    kps[COCO_IN_MEDIAPIPE[person.keypoints[:, 2] < min_score], 2] = 0.0
+    presence = np.zeros(NUM_LANDMARKS)
+    presence[COCO_IN_MEDIAPIPE] = person.keypoints[:, 2]
+    return PersonKeypoints(keypoints=kps, presence=presence, score=person.score,
+                           region=region_from_movenet(person, min_score), sources=("movenet",),
+                           scores={"movenet": person.score})
+
+
+def fuse_people(cands: PeopleCandidates, config: PoseConfig) -> list[PersonKeypoints]:
+    """The people who stand (rules of :class:`FusionConfig`), by best score first, at most
+    ``config.max_people``; a person overlapping a kept one by ``duplicate_iou`` is dropped."""
+    fusion = config.fusion or FusionConfig()
+    pairs = _matches(cands.blazepose, cands.movenet, fusion)
+    out: list[PersonKeypoints] = []
+    for m, pair, crop in zip(cands.movenet, pairs, cands.crops):
+        if pair is not None:
+            if m.score >= fusion.agree_movenet_score:
+                b = cands.blazepose[pair]
+                out.append(dataclasses.replace(b, sources=("blazepose", "movenet"),
+                                               scores={"blazepose": b.score, "movenet": m.score}))
+        elif crop is not None and m.score >= fusion.crop_movenet_score:
+            out.append(dataclasses.replace(crop, sources=("movenet", "blazepose-crop"),
+                                           scores={"movenet": m.score, "blazepose-crop": crop.score}))
+        elif m.score >= fusion.alone_movenet_score:
+            out.append(movenet_as_mediapipe(m, fusion.min_keypoint_score))
+    paired = {p for p in pairs if p is not None}
+    for i, b in enumerate(cands.blazepose):
+        if i not in paired and b.score >= fusion.alone_blazepose_score:
+            out.append(b)
+    out.sort(key=lambda p: -max(p.scores.values(), default=p.score))
+    kept: list[PersonKeypoints] = []
+    for p in out:
+        box = blazepose_keypoint_box(p, 0.3)
+        if kept and np.max(iou_one_to_many(box, np.array([blazepose_keypoint_box(q, 0.3) for q in kept]))) > \
+                config.duplicate_iou:
+            continue
+        kept.append(p)
+        if len(kept) == config.max_people:
+            break
+    log.debug("people: %d BlazePose, %d MoveNet -> %d", len(cands.blazepose), len(cands.movenet), len(kept))
+    return kept
