@@ -41,13 +41,15 @@ class MultiposeConfig:
         input_size: the tensor's longer side, px (a multiple of 32; the model was trained at 256).
         min_score: candidates whose person score is below this are dropped.
         duplicate_iou: a candidate whose box overlaps a better one's by more is dropped.
-        num_threads: torch threads while the model runs.
+        num_threads: torch threads while the model runs (torch's global setting is switched for
+            the run and restored). 1 by default: on a 2-core machine under load, 2 threads took
+            0.55 s wall / 0.36 s CPU per 640 x 480 image against 0.17 / 0.11 s for 1 thread.
     """
 
     input_size: int = 256
     min_score: float = 0.1
     duplicate_iou: float = 0.6
-    num_threads: int = 2
+    num_threads: int = 1
 
     def __post_init__(self) -> None:
         if self.input_size < 64 or self.input_size % 32:
@@ -89,7 +91,7 @@ def letterbox_matrix_wh(width: int, height: int, out_w: int, out_h: int) -> np.n
 
 
 @functools.lru_cache(maxsize=4)
-def load_movenet(num_threads: int = 2) -> TfjsModel:
+def load_movenet(num_threads: int = 1) -> TfjsModel:
     """The parsed MoveNet graph (both files checksummed first).
 
     Raises:

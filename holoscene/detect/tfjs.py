@@ -536,7 +536,8 @@ def _value(graph: GraphModel, values: dict[str, list[torch.Tensor]], ref: str) -
 
 
 class TfjsModel:
-    """A loaded graph model with a lock (one run at a time) and a torch thread count.
+    """A loaded graph model with a lock (one run at a time) and a torch thread count: a run sets
+    torch's process-wide intra-op thread count to it and restores the previous one after.
 
     Attributes:
         name: the model's file name. graph: the parsed :class:`GraphModel`.
