@@ -73,10 +73,16 @@ class FusionConfig:
     2. a BlazePose person no MoveNet person agrees with stands alone when its pose-presence score
        is ``alone_blazepose_score`` or more;
     3. a MoveNet person no BlazePose person agrees with, of score ``crop_movenet_score`` or more,
-       gets BlazePose's landmark model run on a crop around it; when that finds a pose that
-       agrees with MoveNet's keypoints, the person stands with BlazePose's 33 keypoints;
+       gets BlazePose's landmark model run on a crop around it (:func:`region_from_movenet`);
+       when that finds a pose (presence >= ``PoseConfig.min_presence_score``) whose keypoints
+       agree with MoveNet's (``match_distance``), the person stands with BlazePose's 33 keypoints;
     4. otherwise it stands with MoveNet's 17 keypoints alone when its score is
        ``alone_movenet_score`` or more.
+
+    The defaults were chosen on the 24 committed rendered scenes (tests/data/rendered: 21 of 28
+    people found, 1 false person, against BlazePose alone's 10 and 2; ties broken towards the
+    stricter value); MoveNet's input side 256 did as well there as 320 or 384 (20-21 found).
+    docs/benchmarks.md has the held-out figures.
 
     Attributes:
         movenet: MoveNet's own settings (its ``min_score`` bounds every score here from below).
