@@ -80,8 +80,10 @@ class FusionConfig:
        ``alone_movenet_score`` or more.
 
     The defaults were chosen on the 24 committed rendered scenes (tests/data/rendered: 21 of 28
-    people found, 1 false person, against BlazePose alone's 10 and 2; ties broken towards the
-    stricter value); MoveNet's input side 256 did as well there as 320 or 384 (20-21 found).
+    people found, 1 false person, against BlazePose alone's 10 and 2; many settings tie there).
+    ``agree_movenet_score`` 0.3 would score one false person fewer on that set, but that person
+    is real (scene 00022: legs hidden by a desk, which the box-overlap count takes for a false
+    person), so 0.15 was kept. MoveNet's input side 256 did as well as 320 or 384 (20-21 found).
     docs/benchmarks.md has the held-out figures.
 
     Attributes:
