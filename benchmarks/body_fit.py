@@ -22,6 +22,23 @@ for reaching, and reaching arms exactly for the reaching class).
 Then the sensitivity to the default focal length: a subset at 3 px noise refitted without the
 camera in the detections (``Intrinsics.default_for_image``: f = image diagonal = 1600 px instead
 of the true 1000 px).
+
+Stratified (issue 17): ``--stratified [--first-seed S --n N]`` fits one body per seed drawn by
+:func:`holoscene.synth.body.sample_stratified_body` (field of view 40-90 degrees, the camera given
+or not, images 640 x 480 to 4000 x 3000, camera 0.6-2.2 m high, pitch -5 to 35, roll +-8 degrees,
+people 80-800 px tall, noise 0 / 4 / 8 px, 0-4 missing keypoints, swaps, occluded legs; pose
+classes standing, sitting, crouching, reaching, walking; see ``StratifiedConfig``) and prints one
+table per stratum dimension (one row per stratum, then all): PJE and p-PJE (mm), depth (signed
+error of the pelvis depth, % of the true depth; negative = too near), |depth| (%), 2D (px),
+mode (% whose fitted hip and knee angles, both sides, are within 30 degrees of the truth:
+:func:`leg_angles_deg`), the median wall time per body (s) and that time as a multiple of a
+reference timed in the same run (one full Anny forward + backward, batch 1, median of 20).
+
+    python benchmarks/body_fit.py --stratified                      # held out: seeds 1000-1059
+    python benchmarks/body_fit.py --stratified --first-seed 0 --n 60  # tuning: seeds 0-59
+
+**Held-out seeds: 1000 and up (the default ``--first-seed 1000 --n 60``). Tune on seeds 0-999
+only; never choose a setting on the held-out range.**
 """
 
 from __future__ import annotations
@@ -49,11 +66,15 @@ from holoscene.fit_body import BodyFitConfig, PersonFit, fit_people
 from holoscene.io import parse_detections
 from holoscene.synth.body import (
     POSE_CLASSES,
+    STRATUM_DIMENSIONS,
     NoiseConfig,
+    StratifiedBody,
+    StratifiedConfig,
     SynthBody,
     SynthConfig,
     generate_bodies,
     observe,
+    sample_stratified_body,
     standing_height_m,
 )
 
@@ -191,12 +212,164 @@ def print_targets(records: list[Record]) -> None:
     print()
 
 
+# ---------------------------------------------------------------------------------------------
+# Stratified benchmark (issue 17)
+# ---------------------------------------------------------------------------------------------
+
+STRATIFIED_FIRST_SEED = 1000  # held out: seeds >= 1000; tuning: seeds 0-999
+STRATIFIED_N = 60
+MODE_TOLERANCE_DEG = 30.0
+_LEG_TRIPLES = tuple((f"{s}_{a}", f"{s}_{b}", f"{s}_{c}") for a, b, c in
+                     (("shoulder", "hip", "knee"), ("hip", "knee", "ankle")) for s in ("left", "right"))
+
+
+def leg_angles_deg(keypoints3d: np.ndarray) -> np.ndarray:
+    """(4,) degrees: the left and right hip angles (shoulder-hip-knee) and the left and right knee
+    angles (hip-knee-ankle) of (23, 3) keypoints (any frame); 180 = straight, about 90 = sitting."""
+    out = []
+    for a, b, c in _LEG_TRIPLES:
+        u = keypoints3d[INDEX[a]] - keypoints3d[INDEX[b]]
+        v = keypoints3d[INDEX[c]] - keypoints3d[INDEX[b]]
+        cos = float(u @ v / max(np.linalg.norm(u) * np.linalg.norm(v), 1e-12))
+        out.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return np.array(out)
+
+
+def pose_mode_right(fit_kp3d: np.ndarray, true_kp3d: np.ndarray, tol_deg: float = MODE_TOLERANCE_DEG) -> bool:
+    """Whether every hip and knee angle of the fit is within ``tol_deg`` of the truth (issue 17's
+    "pose mode right"). (23, 3) keypoints each."""
+    return bool(np.all(np.abs(leg_angles_deg(fit_kp3d) - leg_angles_deg(true_kp3d)) <= tol_deg))
+
+
+def anny_reference_ms(model: BodyModel, repeats: int = 20) -> float:
+    """Median milliseconds of one full forward and backward of ``model`` (batch 1, standing
+    mode): the machine reference printed beside the times (machines differ by 2-3x)."""
+    params = model.zero_params(1)
+    params.body_pose = model.modes["standing"][None].clone().requires_grad_(True)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        model(params).vertices.sum().backward()
+        times.append(time.perf_counter() - t)
+    return 1000 * float(np.median(times))
+
+
+@dataclass(frozen=True)
+class StratRecord:
+    """One stratified fit's errors: mm, signed % of the true pelvis depth, px, s."""
+
+    seed: int
+    strata: dict
+    pje: float
+    p_pje: float
+    depth_pct: float
+    err2d: float
+    mode_ok: bool
+    seconds: float
+    cpu_seconds: float
+    person_px: float
+    fit_height_m: float
+    true_height_m: float
+    fit_mode: str
+
+
+def fit_stratified(model: BodyModel, sb: StratifiedBody, config: BodyFitConfig) -> StratRecord | None:
+    """Fit one stratified body's detections and compare with its truth; None when skipped."""
+    detections = parse_detections(sb.observation.document)
+    t0, c0 = time.perf_counter(), time.process_time()
+    result = fit_people(detections, model, config)
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    fit = result.people[0]
+    if not isinstance(fit, PersonFit):
+        logger.warning("seed %d skipped: %s", sb.seed, fit.reason)
+        return None
+    body = sb.body
+    true_z = float(body.keypoints3d[HIPS, 2].mean())
+    depth_mm = metrics.depth_error_mm(fit.keypoints3d[HIPS], body.keypoints3d[HIPS])
+    return StratRecord(
+        seed=sb.seed, strata=sb.strata.as_dict(), pje=metrics.pje_mm(fit.keypoints3d, body.keypoints3d),
+        p_pje=metrics.p_pje_mm(fit.keypoints3d, body.keypoints3d), depth_pct=100.0 * depth_mm / (1000.0 * true_z),
+        err2d=metrics.keypoint_error_px(fit.keypoints2d, body.keypoints2d),
+        mode_ok=pose_mode_right(fit.keypoints3d, body.keypoints3d), seconds=seconds, cpu_seconds=cpu,
+        person_px=sb.person_height_px, fit_height_m=standing_height_m(model, fit.params.shape[0]),
+        true_height_m=body.height_m, fit_mode=fit.mode)
+
+
+STRAT_HEADER = (f"{'stratum':<22}{'n':>4}{'PJE':>8}{'PJE med':>8}{'p-PJE':>8}{'depth%':>8}{'|depth|%':>9}{'2D px':>7}"
+                f"{'mode%':>7}{'dh cm':>7}{'t s':>7}{'t/ref':>7}")
+
+
+def _strat_row(label: str, recs: list[StratRecord], reference_s: float) -> str:
+    a = lambda name: np.array([getattr(r, name) for r in recs], dtype=float)
+    dh = 100.0 * (a("fit_height_m") - a("true_height_m"))
+    t = float(np.median(a("seconds")))
+    return (f"{label:<22}{len(recs):>4}{a('pje').mean():>8.0f}{np.median(a('pje')):>8.0f}{a('p_pje').mean():>8.1f}{a('depth_pct').mean():>+8.1f}"
+            f"{np.abs(a('depth_pct')).mean():>9.1f}{a('err2d').mean():>7.1f}{100 * a('mode_ok').mean():>7.0f}"
+            f"{dh.mean():>+7.1f}{t:>7.2f}{t / reference_s:>6.0f}x")
+
+
+def print_stratified(records: list[StratRecord], reference_ms: float) -> None:
+    """One table per stratum dimension (rows in order of first appearance, then all)."""
+    ref = reference_ms / 1000.0
+    order = StratifiedConfig().stratum_labels()
+    for dim in STRATUM_DIMENSIONS:
+        print(f"by {dim}")
+        print(STRAT_HEADER)
+        for label in order[dim]:
+            sub = [r for r in records if r.strata[dim] == label]
+            if sub:
+                print(_strat_row(label, sub, ref))
+        print(_strat_row("all", records, ref))
+        print()
+    target = [r for r in records if r.person_px >= 150 and r.strata["noise"] == "4px"]
+    if target:
+        print(_strat_row(">=150px, 4px (targets)", target, ref))
+        p, j, m = (np.mean([r.p_pje for r in target]), np.mean([r.pje for r in target]),
+                   100 * np.mean([r.mode_ok for r in target]))
+        print(f"targets (>= 150 px, 4 px noise, {len(target)} bodies): p-PJE {p:.1f} mm (<= 55: "
+              f"{'met' if p <= 55 else 'NOT met'}), PJE {j:.0f} mm (<= 250: {'met' if j <= 250 else 'NOT met'}), "
+              f"pose mode right {m:.0f} % (>= 90: {'met' if m >= 90 else 'NOT met'})")
+
+
+def run_stratified(model: BodyModel, first_seed: int, n: int, config: BodyFitConfig,
+                   json_path: str | None) -> int:
+    """The stratified benchmark on seeds ``first_seed`` .. ``first_seed + n - 1``."""
+    reference_ms = anny_reference_ms(model)
+    held_out = first_seed >= STRATIFIED_FIRST_SEED
+    t0 = time.perf_counter()
+    records: list[StratRecord] = []
+    for k, seed in enumerate(range(first_seed, first_seed + n)):
+        rec = fit_stratified(model, sample_stratified_body(model, seed), config)
+        if rec is not None:
+            records.append(rec)
+        print(f"\r{k + 1}/{n} fits, {time.perf_counter() - t0:.0f} s", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    reference_end = anny_reference_ms(model)
+    print(f"Stage I body fit, stratified: {model.name} bodies of seeds {first_seed}-{first_seed + n - 1} "
+          f"({'HELD OUT' if held_out else 'tuning'}), torch threads {torch.get_num_threads()}, "
+          f"{len(records)}/{n} fits, {time.perf_counter() - t0:.0f} s total")
+    print(machine_line())
+    print(f"reference: one full {model.name} forward + backward {reference_ms:.1f} ms before the fits, "
+          f"{reference_end:.1f} ms after (median of 20 each; t/ref uses the first)")
+    print()
+    print_stratified(records, reference_ms)
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump([r.__dict__ for r in records], f, indent=1)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--n", type=int, default=50, help="bodies (each fitted at every noise level)")
+    parser.add_argument("--n", type=int, default=None,
+                        help=f"bodies (each fitted at every noise level; default 50, --stratified {STRATIFIED_N})")
     parser.add_argument("--noise", type=float, nargs="+", default=[0.0, 3.0, 8.0], help="noise levels (px)")
     parser.add_argument("--focal-n", type=int, default=12, help="bodies refitted with the default focal")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--stratified", action="store_true",
+                        help="the stratified benchmark (issue 17), one body per seed; see the docstring")
+    parser.add_argument("--first-seed", type=int, default=STRATIFIED_FIRST_SEED,
+                        help="--stratified: first seed (>= 1000 is held out; tune on 0-999)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (0: torch's default; 1 is far faster on a shared machine)")
     parser.add_argument("--json", help="write every record to this file")
@@ -213,6 +386,9 @@ def main(argv: list[str] | None = None) -> int:
         from holoscene.body.anny_model import get_anny_body
 
         model = get_anny_body()
+    if args.stratified:
+        return run_stratified(model, args.first_seed, args.n or STRATIFIED_N, BodyFitConfig(), args.json)
+    args.n = 50 if args.n is None else args.n
     bodies = generate_bodies(model, args.n, seed=args.seed)
     records: list[Record] = []
     t0 = time.perf_counter()
