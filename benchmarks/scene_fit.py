@@ -248,7 +248,10 @@ def variants_for(base: ReconstructConfig, ablations: bool) -> dict[str, Reconstr
         variants[f"balance x{factor:g}"] = replace(base, joint=replace(base.joint, balance=factor * base.joint.balance))
     variants["soles: one region each, drawn to objects"] = replace(base, joint=replace(
         base.joint, sole_parts=False, contact_regions=("soles",) + base.joint.contact_regions))
-    variants["lean along the ray before the settle"] = replace(base, joint=replace(base.joint, lean_before_settle=True))
+    variants["lean along the ray before the settle"] = replace(base, joint=replace(
+        base.joint, lean_before_settle=True, lean_after_settle=False))
+    variants["w/o lean after the settle"] = replace(base, joint=replace(base.joint, lean_after_settle=False))
+    variants["lean after the settle to the pivot"] = replace(base, joint=replace(base.joint, lean_margin_m=None))
     variants["physics in the last 5 rounds"] = replace(base, joint=replace(base.joint, physics_rounds=5))
     variants["init: yaws each on its own"] = replace(base, init=replace(base.init, overlap=None))
     variants["init w/o floor solve"] = replace(base, init=replace(base.init, floor_solve=False))

@@ -41,6 +41,8 @@ from holoscene.body.model import (
     BodyParams,
     axis_angle_to_matrix,
     rescale_body,
+    root_up,
+    standing_rest,
 )
 from holoscene.camera import Intrinsics, world_from_cam
 from holoscene.errors import FitError
@@ -63,9 +65,9 @@ from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 logger = logging.getLogger(__name__)
 
 TERMS = ("reprojection", "object_penetration", "object_overlap", "object_ground", "body_ground", "contact",
-         "body_penetration", "size_prior", "below_floor", "foot_support", "seat_support", "balance")
+         "body_penetration", "size_prior", "below_floor", "foot_support", "sole_flat", "seat_support", "balance")
 #: the terms beyond the paper that aim at what the physics check verifies (holoscene.losses.physics)
-PHYSICS_TERMS = ("below_floor", "foot_support", "seat_support", "balance")
+PHYSICS_TERMS = ("below_floor", "foot_support", "sole_flat", "seat_support", "balance")
 
 
 @dataclass(frozen=True)
@@ -145,6 +147,16 @@ class JointFitConfig:
     #: lowest points of a whole sole met the floor at the heel alone, so that the support polygon
     #: the check measures (points within 1 cm) was a few square centimetres
     sole_parts: bool = True
+    #: ... and each sole flat on the floor: every vertex of a sole's bottom (the sole vertices
+    #: within ``sole_bottom_m`` of that sole's lowest in the standing rest pose) at most
+    #: ``sole_flat_slack_m`` above the floor beyond its rest height over the sole (m^2, mean): the
+    #: lowest points alone let a foot rest on its heel or its edge, and the check's support
+    #: polygon (part points within 1 cm) shrank to a few square centimetres. A sitter's feet too
+    #: when they are down: on the four seated training scenes 3 pass with it, 1 without (it
+    #: pressed one sitter, seed 7, into its chair)
+    sole_flat: float = 1e6
+    sole_bottom_m: float = 0.008
+    sole_flat_slack_m: float = 0.004
     #: a seated body's soles go on the floor too when, before the first round, they are this close
     feet_down_m: float = 0.1
     #: a sitting body's seat: the object under its seat region's centre, the object's footprint
@@ -171,9 +183,23 @@ class JointFitConfig:
     physics_rounds: int = 20
     #: before the settle, lean a body on its feet about its support centre around the floor axis
     #: across the camera ray until its centre of mass is over the support along the ray
-    #: (:func:`lean_over_support`): the direction one image hardly shows. An experiment, off:
-    #: measured on four training seeds only (docs/experiments.md)
+    #: (:func:`lean_over_support`): the direction one image hardly shows. Off: the settle that
+    #: follows undoes most of it (training seeds 0-19: 30 % pass against 40 %; docs/experiments.md)
     lean_before_settle: bool = False
+    #: after the settle, a body on its feet whose pose is not a sitting one is leant so about its
+    #: feet, by the smallest angle that puts its centre of mass ``lean_margin_m`` inside the
+    #: polygon of its sole points within ``support_band_m`` of the floor (:func:`lean_angle`;
+    #: None: over the feet's pivot), cut back while it pushes the body into an object
+    #: (:func:`_clear_of_objects`), and its ankles then turned so that the soles lie flat again
+    #: (:func:`_plant_feet`); ``lean_passes`` times, before the last rescale onto the floor (with
+    #: ``settle`` only: the lean is part of it). The
+    #: settle's balance term alone left bodies 2-10 degrees off along the ray at any weight (x10
+    #: too): the keypoints hardly see that direction, and L-BFGS on the whole pose does not find
+    #: the turn about the feet. Training seeds 0-19: pass 40 -> 65 %, PJE 182 -> 165 mm (with
+    #: ``sole_flat``; docs/experiments.md)
+    lean_after_settle: bool = True
+    lean_margin_m: float | None = 0.04
+    lean_passes: int = 3  #: lean and plant this many times (the planted feet change the polygon)
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -231,13 +257,16 @@ class _Body:
     normals: torch.Tensor | None = None
     diverged: int = 0  # body steps that ended non-finite and were skipped
     support: str = "feet"  # what carries the body: "feet" (the floor) or "seat" (an object)
+    mode: str = ""  # the Stage I pose mode ("standing", "sitting_...")
     feet_down: bool = True  # a seated body's feet reach the floor (their lowest point near it)
     subset_foot: torch.Tensor | None = None  # (S,) sole part (see _sole_parts), -1 not a sole
+    subset_bottom: torch.Tensor | None = None  # (S,) rest height over its sole's bottom (m), nan off it
     subset_seat: torch.Tensor | None = None  # (S,) bool: seat and back of the thighs
     subset_volume: torch.Tensor | None = None  # (S,) lumped volume (m^3) for the centre of mass
     subset_count: torch.Tensor | None = None  # (S,) vertices each subset vertex stands for
     near: torch.Tensor | None = None  # (len(ids),) bool: within ``active_distance_m`` of an object
     foot: torch.Tensor | None = None  # the subset's arrays restricted to ``ids`` (see _refresh)
+    bottom: torch.Tensor | None = None
     seat: torch.Tensor | None = None
     volume: torch.Tensor | None = None
     count: torch.Tensor | None = None
@@ -262,6 +291,7 @@ def _make_body(model: BodyModel, params: BodyParams, terms: BodyTerms, rot: torc
         body.subset_volume, body.subset_count = LP.sample_weights(verts, model.faces, subset,
                                                                   _nearest_sample(model, subset))
         body.subset_foot = _sole_parts(model, out, subset, config.sole_parts)
+        body.subset_bottom = sole_bottom(model, subset, config.sole_bottom_m)
         seat = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
         body.subset_seat = torch.isin(subset, seat)
     return body
@@ -305,6 +335,30 @@ def _sole_parts(model: BodyModel, out: BodyOutput, subset: torch.Tensor, halves:
     full = torch.full((model.num_vertices,), -1, dtype=torch.long)
     full[soles] = part
     return full[subset]
+
+
+def sole_bottom(model: BodyModel, subset: torch.Tensor, within_m: float) -> torch.Tensor:
+    """(S,) for each subset vertex on the bottom of a sole, its height (m) over that sole's lowest
+    vertex in the standing rest pose (mean shape; :func:`standing_rest`, up :func:`root_up`);
+    NaN for the others. The bottom is the sole vertices within ``within_m`` of the lowest: 8 mm
+    takes 182 of Anny's 839 per sole, from the heel to the toes."""
+    with torch.no_grad():
+        params = standing_rest(model, torch.zeros(model.num_shape))
+        out = model(params)
+        up = torch.as_tensor(root_up(model, params), dtype=out.vertices.dtype)
+        soles = model.region_vertex_ids("soles")
+        height = out.vertices[0, soles] @ up
+        ankles = out.keypoints[0, [INDEX["left_ankle"], INDEX["right_ankle"]]]
+        side = torch.cdist(out.vertices[0, soles], ankles).argmin(dim=1)
+        rel = torch.full_like(height, math.nan)
+        for k in (0, 1):
+            on = side == k
+            if bool(on.any()):
+                rel[on] = height[on] - height[on].min()
+        rel = torch.where(rel <= within_m, rel, torch.full_like(rel, math.nan))
+        full = torch.full((model.num_vertices,), math.nan, dtype=rel.dtype)
+        full[soles] = rel
+    return full[subset].double()
 
 
 def support_kind(body_mode: str, seat_distance_m: float, seat_height_m: float,
@@ -478,13 +532,53 @@ def lean_over_support(com_world: torch.Tensor, sole_points_world: torch.Tensor,
     return axis * -math.atan2(along, max(height, 1e-3)), pivot
 
 
-def _lean(body: _Body, state: SceneState) -> float:
-    """Turn the body about its feet by :func:`lean_over_support` (global orientation and
-    translation, camera frame); returns the angle (radians)."""
+def lean_angle(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor, support_xz: torch.Tensor,
+               margin_m: float, max_rad: float = math.radians(15.0), steps: int = 241) -> float:
+    """The smallest turn (radians) about the unit ``axis`` through ``pivot`` (world, horizontal)
+    that puts the floor projection of ``com_world`` at least ``margin_m`` inside the convex hull
+    of ``support_xz`` (P, 2) (the polygon held fixed: the feet are planted again after the turn);
+    when no turn within ``max_rad`` does, the one that puts it deepest (least outside). Searched
+    on ``steps`` (odd) angles in [-max_rad, max_rad], zero among them. (The lean to the pivot itself, the first choice,
+    took seed 15 of the training scenes from 45 to 187 mm PJE where 28 mm of lean was missing.)"""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        eq = torch.as_tensor(ConvexHull(support_xz.double().numpy()).equations)  # n.p + c <= 0 inside
+    except (QhullError, ValueError):
+        return 0.0
+    half = max(steps // 2, 1)
+    theta = max_rad * torch.arange(-half, half + 1, dtype=torch.float64) / half  # 0 exactly in it
+    theta = theta[torch.argsort(theta.abs(), stable=True)]
+    k = axis.double() / axis.double().norm()
+    r = com_world.double() - pivot.double()
+    cos, sin = torch.cos(theta)[:, None], torch.sin(theta)[:, None]
+    turned = pivot.double() + r * cos + torch.linalg.cross(k.expand(len(theta), 3), r.expand(len(theta), 3)) * sin \
+        + k * (k @ r) * (1 - cos)  # Rodrigues, (T, 3)
+    depth = -(turned[:, [0, 2]] @ eq[:, :2].T + eq[:, 2]).max(dim=1).values  # (T,) inside distance
+    ok = torch.nonzero(depth >= margin_m).squeeze(1)
+    return float(theta[ok[0]] if ok.numel() else theta[depth.argmax()])
+
+
+def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m: float = 0.01) -> float:
+    """Turn the body about its feet (global orientation and translation, camera frame) around
+    the floor axis across the camera ray: by :func:`lean_over_support` (the centre of mass over
+    the pivot), or with ``margin_m`` by the smallest turn that puts it that far inside the
+    polygon of the sole points within ``band_m`` of the floor (of the sole bottoms when fewer
+    than three are; :func:`lean_angle`). Returns the angle (radians)."""
     with torch.no_grad():
         verts = body.model(body.params, vertex_ids=body.subset).vertices[0].double() @ body.rot.double().T
         com = LP.centre_of_mass(verts, body.subset_volume.double(), body.subset_count.double())
         rotvec, pivot = lean_over_support(com, verts[body.subset_foot >= 0])
+        if margin_m is not None:
+            axis = rotvec / rotvec.norm() if float(rotvec.norm()) > 1e-9 else None
+            soles = verts[body.subset_foot >= 0]
+            support = soles[soles[:, 1] - float(state.floor_y) <= band_m]
+            if len(support) < 3:
+                support = verts[~torch.isnan(body.subset_bottom)]
+            if axis is None or len(support) < 3:
+                return 0.0
+            angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m)
+            rotvec = axis * _clear_of_objects(state, verts, pivot, axis, angle)
         rot = body.rot.double()
         turn = rot.T @ axis_angle_to_matrix(rotvec) @ rot  # the same turn in the camera frame
         pivot_cam = rot.T @ pivot
@@ -493,6 +587,102 @@ def _lean(body: _Body, state: SceneState) -> float:
         body.params = p.with_(global_orient=_rotvec(orient).to(p.global_orient.dtype)[None],
                               transl=(turn @ (p.transl[0].double() - pivot_cam) + pivot_cam).to(p.transl.dtype)[None])
     return float(rotvec.norm())
+
+
+def support_depth(body: _Body, state: SceneState, band_m: float) -> float:
+    """How far (m) the floor projection of a body's centre of mass lies inside the polygon of
+    its sole points within ``band_m`` of the floor (negative: outside, a lower bound of the
+    distance; -inf with fewer than three such points). The planted feet change which points are
+    in the band, so the lean's passes are compared by it."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    with torch.no_grad():
+        verts = body.model(body.params, vertex_ids=body.subset).vertices[0].double() @ body.rot.double().T
+        com = LP.centre_of_mass(verts, body.subset_volume.double(), body.subset_count.double())
+        soles = verts[body.subset_foot >= 0]
+        support = soles[soles[:, 1] - float(state.floor_y) <= band_m]
+        if len(support) < 3:
+            return -math.inf
+        try:
+            eq = torch.as_tensor(ConvexHull(support[:, [0, 2]].numpy()).equations)
+        except (QhullError, ValueError):
+            return -math.inf
+        return float(-(com[[0, 2]] @ eq[:, :2].T + eq[:, 2]).max())
+
+
+def _clear_of_objects(state: SceneState, verts_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor,
+                      angle: float, allowance_m: float = 0.005, halvings: int = 4) -> float:
+    """``angle`` halved (up to ``halvings`` times, then 0) until the body's (P, 3) points turned
+    by it about ``axis`` through ``pivot`` are no deeper inside any object than unturned plus
+    ``allowance_m``: a lean must not push a hand into its table (training seed 2)."""
+    if not state.num_objects or angle == 0.0:
+        return angle
+    centre, size = state.box_centre().detach(), state.size().detach()
+
+    def depth(theta: float) -> float:
+        turn = axis_angle_to_matrix(axis * theta)
+        pts = ((verts_world.double() - pivot) @ turn.T + pivot).float()
+        d, _ = sdf_and_normal_to_boxes(pts, state.grids, state.half_extent, centre, size, state.yaw.detach())
+        return float(torch.relu(-d).max())
+
+    limit = depth(0.0) + allowance_m
+    for _ in range(halvings):
+        if depth(angle) <= limit:
+            return angle
+        angle *= 0.5
+    return angle if depth(angle) <= limit else 0.0
+
+
+def _ankle_rows(model: BodyModel) -> list[int]:
+    """The rows of ``body_pose`` that turn the feet: SMPL-X's ankles, Anny's ``foot`` bones."""
+    names = [n.lower() for n in model.free_bones]
+    rows = [i for i, n in enumerate(names) if "ankle" in n]
+    return rows or [i for i, n in enumerate(names) if n.startswith("foot")]
+
+
+def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iterations: int = 30) -> float:
+    """Turn the ankles alone (the rest of the body fixed) so that the soles lie flat on the
+    floor: L-BFGS on the ankle rotations against the support terms (``sole_flat``,
+    ``foot_support``, ``below_floor``) and the ankles' joint limits. Returns the final objective."""
+    rows = _ankle_rows(body.model)
+    on = body.subset_foot >= 0
+    if not rows or not bool(on.any()):
+        return 0.0
+    ids, foot, bottom = body.subset[on], body.subset_foot[on], body.subset_bottom[on].float()
+    flat = ~torch.isnan(bottom)
+    p = body.params.detach()
+    ankles = p.body_pose[0, rows].clone().requires_grad_(True)
+    lower, upper = body.model.pose_lower[rows], body.model.pose_upper[rows]
+    floor = float(state.floor_y)
+    opt = torch.optim.LBFGS([ankles], lr=1.0, max_iter=iterations, line_search_fn="strong_wolfe")
+
+    def objective() -> torch.Tensor:
+        pose = p.body_pose.clone()
+        pose[0, rows] = ankles
+        verts = body.model(p.with_(body_pose=pose), vertex_ids=ids).vertices[0] @ body.rot.T
+        h = verts[:, 1] - floor
+        loss = config.below_floor * LP.below_surface(h, config.floor_tolerance_m)
+        loss = loss + config.foot_support * sum(LP.support_gap(h[foot == k], config.support_target_m)
+                                                for k in range(4) if bool((foot == k).any()))
+        if bool(flat.any()):
+            loss = loss + config.foot_support * LP.flat_on_surface(
+                h[flat], bottom[flat], config.support_target_m + config.sole_flat_slack_m)
+        return loss + 1e3 * ((torch.relu(ankles - upper) + torch.relu(lower - ankles)) ** 2).sum()
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = objective()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    with torch.no_grad():
+        final = float(objective())
+        if math.isfinite(final):
+            pose = p.body_pose.clone()
+            pose[0, rows] = ankles.detach()
+            body.params = p.with_(body_pose=pose)
+    return final
 
 
 def _rotvec(matrix: torch.Tensor) -> torch.Tensor:
@@ -547,6 +737,7 @@ def _refresh(body: _Body, state: SceneState, config: JointFitConfig) -> None:
     body.is_contact = body.subset_contact[keep]
     if body.subset_volume is not None:
         body.foot, body.seat = body.subset_foot[keep], body.subset_seat[keep]
+        body.bottom = body.subset_bottom[keep].float()
         body.volume, body.count = body.subset_volume[keep].float(), body.subset_count[keep].float()
     body.problem = body.terms.problem(body.ids)
 
@@ -588,6 +779,11 @@ def _physics_terms(verts_world: torch.Tensor, floor_y: torch.Tensor, body: _Body
         out["foot_support"] = sum(LP.support_gap(heights[body.foot == k], config.support_target_m)
                                   for k in range(4) if bool((body.foot == k).any()))
         points, support_heights = soles, heights[soles]
+    if config.sole_flat and body.bottom is not None and (body.support == "feet" or body.feet_down):
+        on = ~torch.isnan(body.bottom)
+        if bool(on.any()):
+            out["sole_flat"] = LP.flat_on_surface(heights[on], body.bottom[on],
+                                                  config.support_target_m + config.sole_flat_slack_m)
     if config.balance and bool(points.any()):
         com = LP.centre_of_mass(verts_world, body.volume, body.count)
         out["balance"] = LP.balance(com[[0, 2]], verts_world[points][:, [0, 2]], support_heights,
@@ -688,6 +884,7 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         model, fit, terms = body
         rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
         b = _make_body(model, fit.params.detach(), terms, rot, config)
+        b.mode = fit.mode
         seat_object = _choose_support(b, state, fit.mode, config)
         if config.body_on_floor and config.rescale_onto_seat and seat_object is not None:
             rescale = _rescale_onto_seat(b, state, seat_object, config)
@@ -722,13 +919,28 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
             scene_s += time.perf_counter() - t
     for p in leaves:
         p.requires_grad_(False)
-    settle = 1.0
+    settle, lean_deg = 1.0, 0.0
     if b is not None and config.settle and config.settle_iterations and config.optimise_body and _uses_physics(config):
         t = time.perf_counter()
         if config.lean_before_settle and b.support == "feet":
             logger.debug("stage II: body leant %.1f deg over its feet", math.degrees(_lean(b, state)))
+            logger.debug("stage II: feet planted (objective %.3g)", _plant_feet(b, state, config))
         _refresh(b, state, config)
         evaluations += _body_step(b, state, replace(config, body_iterations=config.settle_iterations))
+        body_s += time.perf_counter() - t
+    if (b is not None and config.settle and config.lean_after_settle and b.support == "feet" and b.subset_foot is not None
+            and not b.mode.startswith("sitting")):  # a sitter with no seat found is not leant onto its feet
+        t = time.perf_counter()
+        best = (support_depth(b, state, config.support_band_m), b.params, 0.0)
+        for _ in range(config.lean_passes):
+            angle = _lean(b, state, config.lean_margin_m, config.support_band_m)
+            lean_deg += math.degrees(angle)
+            logger.debug("stage II: body leant %.1f deg over its feet, feet planted (objective %.3g)",
+                         math.degrees(angle), _plant_feet(b, state, config))
+            depth = support_depth(b, state, config.support_band_m)
+            if depth > best[0]:
+                best = (depth, b.params, lean_deg)
+        _, b.params, lean_deg = best  # the pass that left the centre of mass deepest inside
         body_s += time.perf_counter() - t
     if b is not None and config.settle and b.support == "feet":
         settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=config.support_target_m,
@@ -736,6 +948,6 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
     physics = {} if b is None or b.volume is None else _physics_summary(b, state, config)
     log = {"seconds": time.perf_counter() - t0, "body_seconds": body_s, "scene_seconds": scene_s,
            "body_evaluations": evaluations, "body_rescale": rescale, "settle_rescale": settle,
-           "support": None if b is None else b.support, "physics": physics,
+           "lean_deg": round(lean_deg, 2), "support": None if b is None else b.support, "physics": physics,
            "body_steps_skipped": 0 if b is None else b.diverged}
     return (b.params if b is not None else None), log

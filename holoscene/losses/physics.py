@@ -56,6 +56,23 @@ def support_gap(heights: torch.Tensor, target_m: float = 0.002, count: int = 5) 
     return (lowest_mean(heights, count) - target_m) ** 2
 
 
+def flat_on_surface(heights: torch.Tensor, rest_heights: torch.Tensor, slack_m: float) -> torch.Tensor:
+    """How far a region that rests flat is from lying on its surface (m^2): the mean of
+    relu(height - rest height - slack)^2 over its points, where a point's rest height is its
+    height over the region's lowest point when the region lies flat (a sole's bottom in the
+    standing pose). Zero when every point is within ``slack_m`` of where a flat region puts it;
+    points below stay free (:func:`below_surface` holds them).
+
+    Args:
+        heights: (P,) heights of the points above their supporting surface (metres).
+        rest_heights: (P,) their heights over the region's lowest point when it lies flat.
+    """
+    if heights.dim() != 1 or heights.shape != rest_heights.shape:
+        raise ValueError(f"heights and rest_heights must both be (P,), got {tuple(heights.shape)} "
+                         f"and {tuple(rest_heights.shape)}")
+    return (torch.relu(heights - rest_heights - slack_m) ** 2).mean()
+
+
 def lumped_vertex_volumes(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """(V,) volume lumped at each vertex of a closed mesh (m^3), for :func:`centre_of_mass`.
 

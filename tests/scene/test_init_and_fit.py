@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from holoscene.body.model import root_up
 from holoscene.camera import Intrinsics
 from holoscene.fit_joint import JointFitConfig, fit_joint, floor_depth_factor, without
 from holoscene.fit_scene import SceneFitConfig, SceneState, fit_scene_stage1
@@ -319,3 +320,134 @@ def test_a_flat_initial_box_starts_at_a_quarter_of_its_prior():
     size = state.size().numpy()
     assert size[1, 1] == pytest.approx(MIN_SIZE_FRACTION * SIZES[1][1], rel=1e-5)
     np.testing.assert_allclose(size[0], SIZES[0], rtol=1e-5)  # an ordinary box is untouched
+
+
+def test_sole_bottom_spans_each_sole_from_heel_to_toes(anny_body):
+    from holoscene.body.keypoints import INDEX
+    from holoscene.body.model import standing_rest
+    from holoscene.fit_joint import sole_bottom
+
+    ids = torch.arange(anny_body.num_vertices)
+    rel = sole_bottom(anny_body, ids, 0.008)
+    on = ~torch.isnan(rel)
+    soles = anny_body.region_vertex_ids("soles")
+    assert bool(torch.isin(ids[on], soles).all())  # the bottom is part of the soles
+    assert 300 <= int(on.sum()) <= 420  # 182 a sole
+    assert float(rel[on].min()) == 0.0 and float(rel[on].max()) <= 0.008
+    out = anny_body(standing_rest(anny_body, torch.zeros(anny_body.num_shape)))
+    verts, kp = out.vertices[0], out.keypoints[0]
+    for side in ("left", "right"):
+        heel, toe = kp[INDEX[f"{side}_heel"]], kp[INDEX[f"{side}_big_toe"]]
+        axis = (toe - heel) / (toe - heel).norm()
+        mine = on & ((verts - heel).norm(dim=1) < 0.3)
+        along = (verts[mine] - heel) @ axis
+        # from the heel to within 2 cm of the big toe: not the heel pad alone
+        assert float(along.min()) < 0.02 and float(along.max()) > float((toe - heel).norm()) - 0.02
+
+
+def test_lean_angle_is_the_smallest_turn_that_puts_the_centre_of_mass_inside():
+    from holoscene.fit_joint import lean_angle
+
+    # a 20 x 30 cm support polygon on the floor y = 0, the centre of mass 1 m up and 15 cm
+    # behind its far edge along z; the axis along x turns it in the y-z plane
+    support = torch.tensor([[-0.1, -0.15], [0.1, -0.15], [0.1, 0.15], [-0.1, 0.15]], dtype=torch.float64)
+    com = torch.tensor([0.0, 1.0, 0.30], dtype=torch.float64)
+    pivot = torch.zeros(3, dtype=torch.float64)
+    axis = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    theta = lean_angle(com, pivot, axis, support, margin_m=0.03, steps=4001)
+    # slow reference: a turn about +x takes (y, z) to (y cos - z sin, y sin + z cos), so
+    # z(theta) = 0.30 cos + 1.0 sin must come within 0.15 - 0.03 = 0.12 (theta < 0)
+    ref = [t for t in np.linspace(-math.radians(15), math.radians(15), 4001)
+           if abs(0.30 * math.cos(t) + 1.0 * math.sin(t)) <= 0.12 + 1e-12]
+    want = min(ref, key=abs)
+    assert theta == pytest.approx(want, abs=1e-3)
+    assert theta < 0
+    z = 0.30 * math.cos(theta) + 1.0 * math.sin(theta)
+    assert 0.115 <= z <= 0.1205
+    # already inside by the margin: no turn; out of reach: the deepest turn, at the bound
+    assert lean_angle(torch.tensor([0.0, 1.0, 0.05], dtype=torch.float64), pivot, axis, support, 0.03) == 0.0
+    far = lean_angle(torch.tensor([0.0, 0.3, 1.5], dtype=torch.float64), pivot, axis, support, 0.03)
+    assert far == pytest.approx(-math.radians(15))
+
+
+def test_plant_feet_turns_the_ankles_alone_until_the_soles_lie_flat(anny_body):
+    from types import SimpleNamespace
+
+    from holoscene.body.model import standing_rest
+    from holoscene.fit_joint import _ankle_rows, _make_body, _plant_feet
+
+    model = anny_body
+    rows = _ankle_rows(model)
+    assert [model.free_bones[r] for r in rows] == ["foot.L", "foot.R"]
+    params = standing_rest(model, torch.zeros(model.num_shape))
+    config = JointFitConfig()
+    # the world is the camera frame turned so that the rest body stands upright in it
+    up = torch.as_tensor(root_up(model, params), dtype=torch.float32)
+    rot = _rotation_taking(up, torch.tensor([0.0, 1.0, 0.0]))
+    pose = params.body_pose.clone()
+    pose[0, rows[0], 0] += math.radians(15)  # the left foot's toes up (or down) by 15 degrees
+    pose[0, rows[1], 0] -= math.radians(10)
+    body = _make_body(model, params.with_(body_pose=pose), None, rot, config)
+    bottom = ~torch.isnan(body.subset_bottom)
+    ids = body.subset[bottom]
+
+    def heights(p):
+        return (model(p, vertex_ids=ids).vertices[0] @ rot.T)[:, 1]
+
+    floor = float(heights(params).min()) - 0.002  # where the flat rest soles stand
+    state = SimpleNamespace(floor_y=torch.tensor(floor))
+    before = heights(body.params) - floor
+    assert float((before <= 0.01).float().mean()) < 0.6  # the turned feet touch on an edge
+    _plant_feet(body, state, config)
+    after = heights(body.params) - floor
+    assert float((after <= 0.012).float().mean()) > 0.95  # the check's 1 cm band: nearly all of it
+    assert float(after.min()) > -0.006  # not pushed into the floor
+    # nothing but the ankles moved
+    changed = (body.params.body_pose[0] - pose[0]).abs().sum(dim=1) > 0
+    assert set(torch.nonzero(changed).squeeze(1).tolist()) <= set(rows)
+    assert torch.equal(body.params.global_orient, params.global_orient)
+
+
+def _rotation_taking(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(3, 3) the smallest rotation taking unit ``a`` to unit ``b``."""
+    from holoscene.body.model import axis_angle_to_matrix
+
+    axis = torch.linalg.cross(a, b)
+    angle = torch.atan2(axis.norm(), a @ b)
+    return axis_angle_to_matrix(axis / axis.norm().clamp(min=1e-12) * angle)
+
+
+def test_a_lean_into_a_table_is_cut_back_until_the_body_is_clear_of_it():
+    from holoscene.body.model import axis_angle_to_matrix
+    from holoscene.fit_joint import _clear_of_objects
+
+    # a box 1.36 wide, 0.70 high, 0.86 deep; a "hand" 5 cm in front of its near face and 10 cm
+    # under its top, 0.95 m in front of a pivot on the floor: leaning about x swings it along z
+    size = np.array(SIZES[1], float)
+    centre, boxes = _scene([tuple(size)], XZ[1:2], [0.0])
+    state = _state(centre, [tuple(size)], boxes, [0.0], FLOOR)
+    near_z = XZ[1][1] + size[2] / 2
+    pivot = torch.tensor([XZ[1][0], FLOOR, near_z + 1.0], dtype=torch.float64)
+    hand = torch.tensor([[XZ[1][0], FLOOR + 0.60, near_z + 0.05]])
+    axis = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+
+    def depth(points, theta):  # slow reference: depth inside the exact box, 0 outside
+        turn = axis_angle_to_matrix(axis * theta)
+        q = ((points.double() - pivot) @ turn.T + pivot).numpy() - centre[0]
+        return float(max(0.0, (size / 2 - np.abs(q)).min(axis=1).max()))
+
+    def expected(points, theta):  # the first of theta, theta / 2, ... (four halvings), then 0
+        limit = depth(points, 0.0) + 0.005
+        for k in range(5):
+            if depth(points, theta / 2**k) <= limit:
+                return theta / 2**k
+        return 0.0
+
+    for points, theta in ((hand, math.radians(-10)), (hand, math.radians(10)),
+                          (hand + torch.tensor([0.0, 0.0, -0.07]), math.radians(-10))):
+        want = expected(points, theta)
+        got = _clear_of_objects(state, points, pivot, axis, theta)
+        assert got == pytest.approx(want), (theta, got, want)
+    # the cases mean something: into the table the lean is cut, away from it it is not
+    assert expected(hand, math.radians(-10)) == pytest.approx(math.radians(-5))
+    assert expected(hand, math.radians(10)) == pytest.approx(math.radians(10))

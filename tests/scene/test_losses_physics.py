@@ -106,3 +106,17 @@ def test_balance_ignores_points_in_the_air_and_falls_back_to_the_pressure():
     two = torch.tensor([0.0, 0.0, 0.5, 0.5, 0.5], dtype=torch.float64)
     cop = LP.centre_of_pressure(feet, two)
     assert float(LP.balance(centre, feet, two)) == pytest.approx(float(((centre - cop) ** 2).sum()))
+
+
+def test_flat_on_surface_costs_only_points_above_where_a_flat_region_puts_them():
+    rest = torch.tensor([0.0, 0.002, 0.006, 0.0])
+    # lying flat 1 mm up: every point within the 4 mm slack of its rest height, no cost
+    assert float(LP.flat_on_surface(rest + 0.001, rest, 0.004)) == 0.0
+    # the toe end tipped 20 mm up: (20 + 6 - 6 - 4 mm)^2 = 16 mm^2 on one point of four
+    heights = rest.clone()
+    heights[2] += 0.020
+    assert float(LP.flat_on_surface(heights, rest, 0.004)) == pytest.approx(0.016 ** 2 / 4, rel=1e-5)
+    # points below the surface are not this term's business
+    assert float(LP.flat_on_surface(rest - 0.05, rest, 0.004)) == 0.0
+    with pytest.raises(ValueError, match="rest_heights"):
+        LP.flat_on_surface(heights, rest[:3], 0.004)
