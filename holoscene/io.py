@@ -57,10 +57,15 @@ class PersonDetection:
         keypoints: (K, 3) float64 array of (u, v, confidence) in pixels, K = 23; confidence 0
             marks a missing keypoint.
         source_format: the format the keypoints came in.
+        sources: the detectors that found the person (e.g. ``("blazepose", "movenet")``, as
+            :func:`holoscene.detect.detections_from_image` writes them), empty when not said.
+        scores: each source's score in [0, 1].
     """
 
     keypoints: np.ndarray
     source_format: str
+    sources: tuple[str, ...] = ()
+    scores: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -178,6 +183,24 @@ def parse_camera_tilt(raw: Any, where: str = "camera_tilt") -> CameraTilt:
                       _source(raw, where, TILT_SOURCES))
 
 
+def _person_sources(person: dict, where: str) -> tuple[tuple[str, ...], tuple[tuple[str, float], ...]]:
+    """A person's optional ``sources`` (list of detector names) and ``scores`` ({name: score in
+    [0, 1]}), validated."""
+    sources = person.get("sources", [])
+    if not isinstance(sources, list) or not all(isinstance(x, str) and 0 < len(x) <= 64 for x in sources):
+        raise InputError(f"{where}.sources", f"expected a list of detector names, got {sources!r:.80}")
+    scores = person.get("scores", {})
+    if not isinstance(scores, dict):
+        raise InputError(f"{where}.scores", f"expected an object {{detector: score}}, got {type(scores).__name__}")
+    out = []
+    for name, value in scores.items():
+        score = _number(value, f"{where}.scores.{name}")
+        if not 0.0 <= score <= 1.0:
+            raise InputError(f"{where}.scores.{name}", f"must be in [0, 1], got {score!r}")
+        out.append((str(name), score))
+    return tuple(sources), tuple(out)
+
+
 def parse_keypoints(raw: Any, fmt: str, where: str, width: int, height: int) -> np.ndarray:
     """Validate a keypoint list and convert it to the internal order.
 
@@ -287,7 +310,8 @@ def parse_detections(raw: Any, image_size: tuple[int, int] | None = None) -> Det
             if "keypoints" not in person:
                 raise InputError(f"{where}.keypoints", "is required")
             kps = person["keypoints"]
-        people.append(PersonDetection(parse_keypoints(kps, fmt, where, width, height), fmt))
+        sources, scores = _person_sources(person, where)
+        people.append(PersonDetection(parse_keypoints(kps, fmt, where, width, height), fmt, sources, scores))
     objects_raw = raw.get("objects") or []
     if not isinstance(objects_raw, list):
         raise InputError("objects", f"expected a list, got {type(objects_raw).__name__}")

@@ -105,6 +105,9 @@ class Reconstruction:
     #: "lines" or "default", :attr:`holoscene.io.Detections.intrinsics_source`)
     camera_source: str = "scene"
     intrinsics_source: str = "default"
+    #: per entry of ``bodies``: which detectors found the person and their scores
+    #: (:attr:`holoscene.io.PersonDetection.sources`), or None when the detections do not say
+    detectors: tuple[dict | None, ...] = ()
 
 
 def _snapshot(state: SceneState) -> SceneSnapshot:
@@ -224,7 +227,15 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           tuple(bodies), None if not fits else model.faces.numpy().astype(np.int64), skipped,
                           timings, config, tuple(f.index for f in fits),
                           tuple(detections.people[f.index].keypoints for f in fits), stage2_log,
-                          camera_source(detections), detections.intrinsics_source)
+                          camera_source(detections), detections.intrinsics_source,
+                          tuple(_detector(detections.people[f.index]) for f in fits))
+
+
+def _detector(person) -> dict | None:
+    """``people[k].detector`` of result.json: ``{"sources": [...], "scores": {name: score}}``."""
+    if not person.sources and not person.scores:
+        return None
+    return {"sources": list(person.sources), "scores": {k: round(v, 4) for k, v in person.scores}}
 
 
 def _cam_corners(snap: SceneSnapshot) -> np.ndarray:
@@ -243,7 +254,8 @@ def _person_json(rec: Reconstruction, k: int) -> dict:
               "joint_stage2": k == 0 and rec.config.stage2,
               "keypoints3d": {"names": list(KEYPOINT_NAMES), "xyz": np.round(body.keypoints, 5).tolist()},
               "keypoints2d": {"names": list(KEYPOINT_NAMES), "uv": np.round(uv, 2).tolist()},
-              "params": body.params.to_dict(), "num_vertices": len(body.vertices)}
+              "params": body.params.to_dict(), "num_vertices": len(body.vertices),
+              "detector": rec.detectors[k] if k < len(rec.detectors) else None}
     if k < len(rec.detected_keypoints):
         det = rec.detected_keypoints[k]
         err = np.linalg.norm(uv - det[:, :2], axis=1)
@@ -265,7 +277,10 @@ def result_json(rec: Reconstruction) -> dict:
     ("given", "lines" or "default").
     ``floor``: ``normal`` (unit, pointing up, camera frame) and ``offset`` (metres) with
     normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height. ``stage2``:
-    the joint fit's counters (``body_steps_skipped``: diverged body steps, kept at the last body).
+    the joint fit's counters (``body_steps_skipped``: diverged body steps, kept at the last body;
+    ``lean_deg``: how far the body was leant about its feet after the settle). ``people[k]``:
+    :func:`_person_json`, with ``detector`` ``{"sources", "scores"}`` when the detections say
+    which detectors found the person (the built-in ones do), else null.
     """
     snap, intr = rec.scene, rec.intrinsics
     rot = world_from_cam(snap.pitch, snap.roll).numpy()

@@ -69,11 +69,28 @@ def test_mediapipe_foot_index_is_big_toe():
       "people": [{"format": "coco17", "keypoints": _coco()}]}, "camera_tilt.sigma"),
     ({"image_size": [640, 480], "camera_tilt": {"pitch": 0.2, "roll": 0, "yaw": 0},
       "people": [{"format": "coco17", "keypoints": _coco()}]}, "camera_tilt.yaw"),
+    ({"image_size": [640, 480], "people": [{"format": "coco17", "keypoints": _coco(), "sources": "movenet"}]},
+     "people[0].sources"),
+    ({"image_size": [640, 480], "people": [{"format": "coco17", "keypoints": _coco(), "scores": {"movenet": 1.5}}]},
+     "people[0].scores.movenet"),
+    ({"image_size": [640, 480], "people": [{"format": "coco17", "keypoints": _coco(), "scores": [0.5]}]},
+     "people[0].scores"),
 ])
 def test_bad_input_names_the_field(doc, field):
     with pytest.raises(InputError) as info:
         parse_detections(doc)
     assert info.value.field == field
+
+
+def test_a_person_says_which_detectors_found_it():
+    doc = {"image_size": [640, 480], "people": [
+        {"format": "coco17", "keypoints": _coco(), "sources": ["blazepose", "movenet"],
+         "scores": {"blazepose": 0.97, "movenet": 0.41}},
+        {"format": "coco17", "keypoints": _coco()}]}
+    first, second = parse_detections(doc).people
+    assert first.sources == ("blazepose", "movenet")
+    assert dict(first.scores) == {"blazepose": 0.97, "movenet": 0.41}
+    assert second.sources == () and second.scores == ()
 
 
 def test_nan_and_infinite_keypoints_are_rejected():

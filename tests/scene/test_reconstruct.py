@@ -70,6 +70,22 @@ def test_result_json_fields_and_frames(result):
     assert 0 < offset < 5 and abs(cam["pitch"]) < math.radians(60)
 
 
+def test_each_person_says_which_detectors_found_it(result):
+    from dataclasses import replace as dc_replace
+
+    from holoscene.io import PersonDetection
+    from holoscene.reconstruct import _detector
+
+    detections, rec, paths = result
+    doc = json.loads(paths["result"].read_text())
+    assert doc["people"][0]["detector"] is None  # the example's detections do not say
+    person = PersonDetection(detections.people[0].keypoints, "coco17", ("blazepose", "movenet"),
+                             (("blazepose", 0.98765), ("movenet", 0.4)))
+    said = _detector(person)
+    assert said == {"sources": ["blazepose", "movenet"], "scores": {"blazepose": 0.9877, "movenet": 0.4}}
+    assert result_json(dc_replace(rec, detectors=(said,)))["people"][0]["detector"] == said
+
+
 def test_glb_nodes_follow_the_physics_check_contract(result):
     import pygltflib
 
