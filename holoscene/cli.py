@@ -119,7 +119,8 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
             image = Path(args.image).read_bytes()
         except OSError as exc:
             raise InputError("image", f"cannot read {args.image}: {exc.strerror}") from None
-    options = {"check": not args.no_check, "stage2": not args.stage1_only}
+    options = {"check": not args.no_check, "stage2": not args.stage1_only,
+               "camera_from_lines": not args.no_lines_camera}
     if args.camera_tilt is not None:
         if len(args.camera_tilt) not in (2, 3):
             raise InputError("--camera-tilt", f"expected PITCH ROLL [SIGMA] (radians), got {len(args.camera_tilt)} "
@@ -219,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", help="output directory (default: out)")
     p.add_argument("--no-check", action="store_true", help="skip the physics check (report.json)")
     p.add_argument("--stage1-only", action="store_true", help="skip the joint Stage II")
+    p.add_argument("--no-lines-camera", action="store_true",
+                   help="with --detections and --image: do not read pitch and roll from the image's lines "
+                        "(the scene alone sets the camera)")
     p.add_argument("--camera-tilt", type=float, nargs="+", metavar="RAD",
                    help="measured camera PITCH ROLL [SIGMA] in radians (e.g. a phone's gravity sensor; "
                         "sigma default 1 degree): the scene fit's camera prior")

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from holoscene.camera import Intrinsics
 from holoscene.errors import InputError, ModelUnavailableError
 from holoscene.io import Detections, parse_camera_tilt, parse_detections
 
@@ -50,11 +51,16 @@ class ReconstructOptions:
         stage2: run the joint Stage II after Stage I (False: the paper's "w/o joint" row).
         camera_tilt: a measured camera tilt ``{"pitch", "roll"[, "sigma"]}`` (radians, see
             :mod:`holoscene.io`) for a request whose detections do not carry one (a photo alone).
+        camera_from_lines: with an image beside detections that carry no ``camera_tilt`` (and
+            no ``camera_tilt`` option), read pitch and roll from the image's lines
+            (:mod:`holoscene.detect.vanishing`; and the focal length, when the detections carry no
+            camera); as the photo path always does. False: the scene alone sets the camera.
     """
 
     check: bool = True
     stage2: bool = True
     camera_tilt: dict | None = None
+    camera_from_lines: bool = True
 
     @classmethod
     def from_dict(cls, raw: Any) -> ReconstructOptions:
@@ -67,7 +73,7 @@ class ReconstructOptions:
         if unknown:
             raise InputError(f"options.{unknown[0]}", f"unknown option; known options: {sorted(known)}")
         values = {}
-        for name in ("check", "stage2"):
+        for name in ("check", "stage2", "camera_from_lines"):
             value = raw.get(name, getattr(cls, name))
             if not isinstance(value, bool):
                 raise InputError(f"options.{name}", f"expected true or false, got {value!r}")
@@ -101,6 +107,39 @@ def _with_tilt(doc: dict, options: ReconstructOptions) -> dict:
     return {**doc, "camera_tilt": options.camera_tilt}
 
 
+def with_lines_camera(doc: dict, image: bytes, image_size: tuple[int, int]) -> dict:
+    """``doc`` (detections, validated here) with ``camera_tilt`` (source "lines") and, when it
+    has no ``camera`` and the lines give the focal length, ``camera`` read from the image's lines
+    (:func:`holoscene.detect.vanishing.camera_from_image`, the people's keypoint boxes left out);
+    ``doc`` itself when the lines are weak or the detectors' package is not importable. A focal
+    length found on an image of another size than the detections' is scaled to theirs."""
+    parsed = parse_detections(doc, image_size=image_size)
+    try:
+        from holoscene.detect import load_image, person_boxes
+        from holoscene.detect.vanishing import camera_from_image, detections_entries
+    except ImportError:  # the detectors are an optional part
+        return doc
+    rgb = load_image(image)
+    h, w = rgb.shape[:2]
+    width, height = parsed.intrinsics.width, parsed.intrinsics.height
+    k = w / width
+    exclude = person_boxes([{"keypoints": p.keypoints.tolist()} for p in parsed.people]) * k
+    given = None
+    if doc.get("camera") is not None:
+        i = parsed.intrinsics
+        given = Intrinsics(width=w, height=h, fx=i.fx * k, fy=i.fy * (h / height), cx=i.cx * k, cy=i.cy * (h / height))
+    found = camera_from_image(rgb, given, exclude)
+    if found is None:
+        logger.info("the image's lines are too weak for the camera: the scene sets it")
+        return doc
+    entries = detections_entries(found, w, h)
+    out = {**doc, "camera_tilt": entries["camera_tilt"]}
+    if doc.get("camera") is None and "camera" in entries:
+        f = entries["camera"]["fx"] / k
+        out["camera"] = {"fx": f, "fy": f, "cx": width / 2.0, "cy": height / 2.0, "source": "lines"}
+    return out
+
+
 def resolve_detections(req: JobRequest) -> Detections:
     """Parse the request's detections, or run the built-in detectors on its image."""
     if req.detections is None and req.image is None:
@@ -108,7 +147,11 @@ def resolve_detections(req: JobRequest) -> Detections:
     options = ReconstructOptions.from_dict(req.options)
     if req.detections is not None:
         size = _image_size_from_bytes(req.image) if req.image is not None else None
-        return parse_detections(_with_tilt(req.detections, options), image_size=size)
+        doc = _with_tilt(req.detections, options)
+        if (req.image is not None and options.camera_from_lines and isinstance(doc, dict)
+                and doc.get("camera_tilt") is None):
+            doc = with_lines_camera(doc, req.image, size)
+        return parse_detections(doc, image_size=size)
     try:
         from holoscene import detect
     except ImportError as exc:  # the detectors are an optional part
@@ -241,10 +284,9 @@ def warm_physics_check(templates=None) -> tuple[int, float]:
     import tempfile
 
     import physics_check
-    from physics_check.prepare import prepare_mesh, resolve_cache_dir
-
     from holoscene.glb import MeshNode, box_matrix, floor_quad, write_glb
     from holoscene.scene.templates import all_builtin_templates
+    from physics_check.prepare import prepare_mesh, resolve_cache_dir
 
     t0 = time.perf_counter()
     templates = all_builtin_templates() if templates is None else templates

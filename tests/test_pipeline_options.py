@@ -51,3 +51,32 @@ def test_options_tilt_reaches_the_detections_of_a_photo_alone(monkeypatch):
     monkeypatch.setattr(detect, "detections_from_image", lambda image: dict(DOC))
     det = resolve_detections(JobRequest(detections=None, image=b"photo", options={"camera_tilt": TILT}))
     assert det.camera_tilt.pitch == 0.26 and det.camera_tilt.sigma == pytest.approx(0.017453, abs=1e-6)
+
+
+def test_an_image_beside_detections_gives_the_camera_from_its_lines():
+    """Rendered scene 00002 (true pitch 23.5 deg, roll -4.1): its true detections with the image
+    get pitch and roll from the lines; without the option, or with a tilt in the detections,
+    the lines are not read; a detections document with no camera gets the focal length too."""
+    import math
+    from pathlib import Path
+
+    scene = Path(__file__).parent / "data" / "rendered" / "00002"
+    doc = json.loads((scene / "detections_gt.json").read_text())
+    truth = json.loads((scene / "gt.json").read_text())["camera"]
+    image = (scene / "image.jpg").read_bytes()
+    det = resolve_detections(JobRequest(detections=doc, image=image, options={}))
+    assert det.camera_tilt.source == "lines" and det.intrinsics_source == "given"
+    assert abs(math.degrees(det.camera_tilt.pitch - truth["pitch"])) < 1.0  # measured: 0.1
+    assert abs(math.degrees(det.camera_tilt.roll - truth["roll"])) < 1.0  # measured: 0.3
+    off = resolve_detections(JobRequest(detections=doc, image=image, options={"camera_from_lines": False}))
+    assert off.camera_tilt is None
+    tilted = resolve_detections(JobRequest(detections=doc, image=image, options={"camera_tilt": TILT}))
+    assert (tilted.camera_tilt.pitch, tilted.camera_tilt.source) == (0.26, "tilt")
+    no_camera = {k: v for k, v in doc.items() if k != "camera"}
+    found = resolve_detections(JobRequest(detections=no_camera, image=image, options={}))
+    assert found.camera_tilt.source == "lines"
+    if found.intrinsics_source == "lines":  # the focal length seen in the lines
+        assert found.intrinsics.fx == pytest.approx(truth["fx"], rel=0.15)
+    with pytest.raises(InputError) as info:
+        ReconstructOptions.from_dict({"camera_from_lines": "yes"})
+    assert info.value.field == "options.camera_from_lines"
