@@ -166,8 +166,11 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     from holoscene.batch import BatchConfig, BatchInterrupted, progress_line, run_batch
     from holoscene.console import STDERR_LINE
 
+    if args.smplx_model:
+        _body_model(args)  # a missing or wrong file fails here, before any Ray starts
     config = BatchConfig(check=not args.no_check, stage2=not args.stage1_only, mesh_library=args.mesh_library,
-                         retry_failed=args.retry_failed, workers=args.workers, ray_address=args.ray_address)
+                         retry_failed=args.retry_failed, workers=args.workers, ray_address=args.ray_address,
+                         smplx_model=str(Path(args.smplx_model).resolve()) if args.smplx_model else None)
     shown = [None]
 
     def show(progress) -> None:  # redrawn when a count changes, not on every poll
@@ -245,6 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stage1-only", action="store_true", help="skip the joint Stage II")
     p.add_argument("--mesh-library", help="folder of <category>/*.obj|ply|glb meshes replacing the templates "
                                           "(every node must see it)")
+    p.add_argument("--smplx-model", metavar="FILE", help=_SMPLX_HELP + " (every node must see it)")
     p.set_defaults(func=_cmd_batch)
     return parser
 

@@ -115,14 +115,20 @@ def _warm() -> None:
 
 
 class ReconstructWorker:
-    """A Ray actor: loads the models once, then reconstructs one input per call."""
+    """A Ray actor: loads the models once (the user's SMPL-X too, with ``smplx_model``), then
+    reconstructs one input per call."""
 
     def __init__(self, out_root: str, config: BatchConfig) -> None:
         self.out_root = Path(out_root)
         self.config = config
         self.error: ErrorInfo | None = None
+        self.body_model = None
         try:
             _warm()
+            if config.smplx_model:
+                from holoscene.body.smplx_model import SmplxBody
+
+                self.body_model = SmplxBody(config.smplx_model)
         except HolosceneError as exc:
             self.error = error_info(exc)
 
@@ -133,7 +139,7 @@ class ReconstructWorker:
         return self.error, ray.get_runtime_context().get_node_id()
 
     def run(self, item: BatchInput) -> Outcome:
-        return run_input(item, self.out_root, self.config)
+        return run_input(item, self.out_root, self.config, body_model=self.body_model)
 
 
 def _start_actors(ray, count: int, out_root: Path, config: BatchConfig) -> list:

@@ -62,6 +62,8 @@ class BatchConfig:
             embedded Ray started and stopped by the run.
         max_restarts: how often Ray restarts a worker that died.
         max_attempts: how often an input is started before it is failed as ``worker_lost``.
+        smplx_model: the user's SMPL-X ``.npz`` (``reconstruct --smplx-model``) that every worker
+            loads once in place of the default Anny body; every node must see the path.
     """
 
     check: bool = True
@@ -72,6 +74,7 @@ class BatchConfig:
     ray_address: str | None = None
     max_restarts: int = 3
     max_attempts: int = 3
+    smplx_model: str | None = None
 
     def input_options(self, item: BatchInput) -> dict:
         """The reconstruction options of one input: the command's, then the input's own."""

@@ -296,3 +296,28 @@ def test_cli_reconstructs_with_a_users_smplx_file(tmp_path, model_path, model, a
                  "--out", str(tmp_path / "b")])
     err = capsys.readouterr().err
     assert code == 2 and "none.npz" in err and "smpl-x.is.tue.mpg.de" in err and "Traceback" not in err
+
+
+def test_a_batch_worker_reconstructs_with_a_users_smplx_file(tmp_path, model_path, model, anny_body, capsys):
+    """The Ray actor's class, called in this process: it loads the SMPL-X file once and every
+    input gets that body; the command refuses a missing file before any Ray starts."""
+    import json
+
+    from holoscene.batch import BatchConfig
+    from holoscene.batch.inputs import BatchInput
+    from holoscene.batch.ray_runner import ReconstructWorker
+    from holoscene.cli import main
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "scene_sitting.json"
+    config = BatchConfig(check=False, stage2=False, smplx_model=str(model_path))
+    worker = ReconstructWorker(str(tmp_path / "out"), config)
+    assert worker.error is None and worker.body_model.num_vertices == model.num_vertices
+    outcome = worker.run(BatchInput("sitting", example, None))
+    assert outcome.status == "done", outcome.error
+    person = json.loads((tmp_path / "out" / "sitting" / "result.json").read_text())["people"][0]
+    assert person["num_vertices"] == model.num_vertices != anny_body.num_vertices
+    broken = ReconstructWorker(str(tmp_path / "out2"), BatchConfig(smplx_model=str(tmp_path / "none.npz")))
+    assert broken.error is not None and "none.npz" in broken.error.message
+    code = main(["batch", str(example), "--out", str(tmp_path / "b"), "--smplx-model", str(tmp_path / "none.npz")])
+    err = capsys.readouterr().err
+    assert code == 2 and "none.npz" in err and "Traceback" not in err
