@@ -200,6 +200,10 @@ class JointFitConfig:
     lean_after_settle: bool = True
     lean_margin_m: float | None = 0.04
     lean_passes: int = 3  #: lean and plant this many times (the planted feet change the polygon)
+    #: at most this much lean over the passes (degrees): a true body leans 0.2-1.7 degrees from
+    #: where its image puts it, the fits 2-10; training seed 4 (a sitter fitted as crouching, no
+    #: seat) went 18 degrees, its 2D error to 12 px, and stayed off balance
+    lean_max_deg: float = 10.0
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -559,16 +563,19 @@ def lean_angle(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor,
     return float(theta[ok[0]] if ok.numel() else theta[depth.argmax()])
 
 
-def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m: float = 0.01) -> float:
+def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m: float = 0.01,
+          max_rad: float = math.radians(15.0)) -> float:
     """Turn the body about its feet (global orientation and translation, camera frame) around
     the floor axis across the camera ray: by :func:`lean_over_support` (the centre of mass over
     the pivot), or with ``margin_m`` by the smallest turn that puts it that far inside the
     polygon of the sole points within ``band_m`` of the floor (of the sole bottoms when fewer
-    than three are; :func:`lean_angle`). Returns the angle (radians)."""
+    than three are; :func:`lean_angle`, at most ``max_rad``). Returns the angle (radians)."""
     with torch.no_grad():
         verts = body.model(body.params, vertex_ids=body.subset).vertices[0].double() @ body.rot.double().T
         com = LP.centre_of_mass(verts, body.subset_volume.double(), body.subset_count.double())
         rotvec, pivot = lean_over_support(com, verts[body.subset_foot >= 0])
+        if float(rotvec.norm()) > max_rad:
+            rotvec = rotvec * (max_rad / float(rotvec.norm()))
         if margin_m is not None:
             axis = rotvec / rotvec.norm() if float(rotvec.norm()) > 1e-9 else None
             soles = verts[body.subset_foot >= 0]
@@ -577,7 +584,7 @@ def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m:
                 support = verts[~torch.isnan(body.subset_bottom)]
             if axis is None or len(support) < 3:
                 return 0.0
-            angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m)
+            angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m, max_rad)
             rotvec = axis * _clear_of_objects(state, verts, pivot, axis, angle)
         rot = body.rot.double()
         turn = rot.T @ axis_angle_to_matrix(rotvec) @ rot  # the same turn in the camera frame
@@ -933,7 +940,8 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         t = time.perf_counter()
         best = (support_depth(b, state, config.support_band_m), b.params, 0.0)
         for _ in range(config.lean_passes):
-            angle = _lean(b, state, config.lean_margin_m, config.support_band_m)
+            budget = math.radians(max(config.lean_max_deg - lean_deg, 0.0))
+            angle = _lean(b, state, config.lean_margin_m, config.support_band_m, budget)
             lean_deg += math.degrees(angle)
             logger.debug("stage II: body leant %.1f deg over its feet, feet planted (objective %.3g)",
                          math.degrees(angle), _plant_feet(b, state, config))

@@ -41,7 +41,8 @@ def body_part_labels(num_vertices: int) -> tuple[np.ndarray | None, tuple[str, .
 
 
 def object_node_names(rec: Reconstruction) -> list[str]:
-    """``object:<index>_<category>`` for every object, in detection order (unique names)."""
+    """``object:<index>_<category>`` for every object, in detection order then the inferred ones
+    (unique names)."""
     return [f"object:{i}_{c}" for i, c in enumerate(rec.categories)]
 
 
@@ -51,9 +52,10 @@ def scene_nodes(rec: Reconstruction) -> tuple[list[MeshNode], dict[str, dict]]:
     rot = world_from_cam(snap.pitch, snap.roll).numpy()
     nodes = []
     for i, (name, tmpl) in enumerate(zip(object_node_names(rec), rec.templates)):
-        extras = {"role": "object", "template": tmpl.name, "category": rec.categories[i],
-                  "detection_index": i, "centre": snap.centre[i].tolist(), "size": snap.size[i].tolist(),
-                  "yaw": float(snap.yaw[i])}
+        source = rec.object_sources[i] if i < len(rec.object_sources) else "detection"
+        extras = {"role": "object", "template": tmpl.name, "category": rec.categories[i], "source": source,
+                  "detection_index": i if source == "detection" else None, "centre": snap.centre[i].tolist(),
+                  "size": snap.size[i].tolist(), "yaw": float(snap.yaw[i])}
         # the unit template under its box's transform: the check's decomposition cache hits
         nodes.append(MeshNode(name, tmpl.vertices, tmpl.faces, extras, PALETTE[i % len(PALETTE)],
                               matrix=box_matrix(snap.centre[i], snap.size[i], float(snap.yaw[i]))))

@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import torch
@@ -31,9 +31,11 @@ from holoscene.fit_body import BodyFitConfig, BodyFitResult, PersonFit, fit_peop
 from holoscene.fit_joint import BodyTerms, JointFitConfig, fit_joint
 from holoscene.fit_scene import SceneFitConfig, SceneState, fit_scene_stage1
 from holoscene.io import Detections
-from holoscene.scene.boxes import box_corners_world
-from holoscene.scene.categories import resolve_category
+from holoscene.losses.scene import projected_boxes
+from holoscene.scene.boxes import box_corners_world, world_to_cam
+from holoscene.scene.categories import GENERIC, resolve_category
 from holoscene.scene.floor_solve import CameraPrior
+from holoscene.scene.inferred import INFERRED_SEAT, SeatConfig, infer_seat
 from holoscene.scene.init import SceneInit, SceneInitConfig, initialise_scene, layout_around
 from holoscene.scene.overlap import TemplateSolids
 from holoscene.scene.sdf import load_or_build, stack_grids
@@ -57,6 +59,8 @@ class ReconstructConfig:
     init: SceneInitConfig = field(default_factory=SceneInitConfig)
     stage1: SceneFitConfig = field(default_factory=SceneFitConfig)
     joint: JointFitConfig = field(default_factory=JointFitConfig)
+    #: a box under a sitting body that no detection puts anything under (holoscene.scene.inferred)
+    seat: SeatConfig = field(default_factory=SeatConfig)
     stage2: bool = True
     mesh_library: str | None = None
 
@@ -108,6 +112,9 @@ class Reconstruction:
     #: per entry of ``bodies``: which detectors found the person and their scores
     #: (:attr:`holoscene.io.PersonDetection.sources`), or None when the detections do not say
     detectors: tuple[dict | None, ...] = ()
+    #: per object: "detection" (``detections.objects[i]``, in order) or "inferred_seat" (a box
+    #: added under a sitting body, after the detected ones: holoscene.scene.inferred)
+    object_sources: tuple[str, ...] = ()
 
 
 def _snapshot(state: SceneState) -> SceneSnapshot:
@@ -145,8 +152,36 @@ def _solids(templates: list[Template], resolution: int) -> TemplateSolids | None
     return TemplateSolids(torch.tensor(stack_surface_samples(templates), dtype=torch.float32), grids, half)
 
 
+def _with_inferred_seat(init: SceneInit, fit: PersonFit, model: BodyModel, config: SeatConfig,
+                        intr) -> tuple[SceneInit, np.ndarray, np.ndarray] | None:
+    """``init`` with a box under a sitting body that nothing detected carries
+    (:func:`holoscene.scene.inferred.infer_seat`), its 2D box (4,) and its prior size (3,); None
+    when the body does not sit or something is under it."""
+    if not config.enabled or not fit.mode.startswith("sitting"):
+        return None
+    rot = world_from_cam(init.pitch, init.roll).numpy()
+    world = fit.vertices @ rot.T
+    seat = world[model.region_vertex_ids("seat").numpy()]
+    soles = world[model.region_vertex_ids("soles").numpy()]
+    box = infer_seat(seat, soles, init.floor_y, init.centre, init.size, init.yaw, config)
+    if box is None:
+        return None
+    centre, size, yaw = box
+    corners = world_to_cam(box_corners_world(torch.tensor(centre[None]), torch.tensor(size[None]),
+                                             torch.tensor([yaw], dtype=torch.float64)), init.pitch, init.roll)
+    box_2d = projected_boxes(corners, intr).numpy()[0]
+    logger.info("a seat inferred under the sitting body: %.2f x %.2f x %.2f m at (%.2f, %.2f, %.2f)",
+                *size, *centre)
+    grown = replace(init, centre=np.vstack([init.centre, centre]), size=np.vstack([init.size, size]),
+                    yaw=np.append(init.yaw, yaw))
+    return grown, box_2d, size
+
+
 def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel | None,
-                 config: ReconstructConfig) -> tuple[SceneState, list[str], list[Template]]:
+                 config: ReconstructConfig) -> tuple[SceneState, list[str], list[Template], list[str]]:
+    """The scene's state after the initialiser, its objects' category names, templates and
+    sources ("detection", or :data:`~holoscene.scene.inferred.INFERRED_SEAT` for a seat added
+    under a sitting body)."""
     cats = [resolve_category(o.category) for o in detections.objects]
     library = load_library(config.mesh_library) if config.mesh_library else None
     templates = [templates_for(c.name, library)[0] for c in cats]
@@ -159,9 +194,18 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
                             None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
                             None if fit is None or model is None else root_up(model, fit.params),
                             _tilt_prior(detections), _solids(templates, config.stage1.sdf_resolution))
+    sources = ["detection"] * len(cats)
+    grown = None if fit is None or model is None else _with_inferred_seat(init, fit, model, config.seat,
+                                                                          detections.intrinsics)
+    if grown is not None:
+        init, box_2d, size = grown
+        cats.append(resolve_category(GENERIC))
+        templates.append(templates_for(GENERIC, None)[0])  # a plain box, whatever the library holds
+        boxes, sizes = np.vstack([boxes, box_2d]), np.vstack([sizes, size])
+        sources.append(INFERRED_SEAT)
     state = SceneState(init, sizes, templates, boxes, config.stage1.sdf_resolution,
                        config.stage1.penetration_cells, config.stage1.overlap_samples)
-    return state, [c.name for c in cats], templates
+    return state, [c.name for c in cats], templates, sources
 
 
 def _refresh_layout(state: SceneState, bodies: list[BodySnapshot], config: SceneInitConfig) -> None:
@@ -195,7 +239,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
     report("stage1_body", 0.4)
     t = time.perf_counter()
     first = fits[0] if fits else None
-    state, categories, templates = _scene_state(detections, first, model, config)
+    state, categories, templates, sources = _scene_state(detections, first, model, config)
     scene_init = _snapshot(state)
     timings["scene_init"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -228,7 +272,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           timings, config, tuple(f.index for f in fits),
                           tuple(detections.people[f.index].keypoints for f in fits), stage2_log,
                           camera_source(detections), detections.intrinsics_source,
-                          tuple(_detector(detections.people[f.index]) for f in fits))
+                          tuple(_detector(detections.people[f.index]) for f in fits), tuple(sources))
 
 
 def _detector(person) -> dict | None:
@@ -269,8 +313,10 @@ def _person_json(rec: Reconstruction, k: int) -> dict:
 def result_json(rec: Reconstruction) -> dict:
     """The JSON document of ``result.json`` (field names read by external evaluators).
 
-    ``objects[i]`` follow the detections' object order: ``detection_index``, ``category`` (the
-    canonical one; ``input_category`` as detected), ``template``, ``center`` (camera frame),
+    ``objects[i]`` follow the detections' object order: ``detection_index``, ``source``
+    ("detection"; "inferred_seat" for a box added under a sitting body that no detection
+    carries, after the detected ones, with ``detection_index`` and ``input_category`` null),
+    ``category`` (the canonical one; ``input_category`` as detected), ``template``, ``center`` (camera frame),
     ``center_world``, ``size`` (full extents x, y = up, z), ``yaw`` (radians about world up),
     ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians), ``source``
     of pitch/roll ("tilt", "lines" or "scene", :func:`camera_source`) and ``intrinsics_source``
@@ -286,8 +332,12 @@ def result_json(rec: Reconstruction) -> dict:
     rot = world_from_cam(snap.pitch, snap.roll).numpy()
     corners = _cam_corners(snap)
     objects = []
-    for i, (cat, raw, tmpl) in enumerate(zip(rec.categories, rec.input_categories, rec.templates)):
-        objects.append({"detection_index": i, "category": cat, "input_category": raw, "template": tmpl.name,
+    for i, (cat, tmpl) in enumerate(zip(rec.categories, rec.templates)):
+        source = rec.object_sources[i] if i < len(rec.object_sources) else "detection"
+        detected = source == "detection"
+        raw = rec.input_categories[i] if detected else None
+        objects.append({"detection_index": i if detected else None, "source": source, "category": cat,
+                        "input_category": raw, "template": tmpl.name,
                         "center": (rot.T @ snap.centre[i]).tolist(), "center_world": snap.centre[i].tolist(),
                         "size": snap.size[i].tolist(), "yaw": float(snap.yaw[i]), "corners": corners[i].tolist()})
     normal, offset = floor_in_camera(snap.pitch, snap.roll, snap.floor_y)

@@ -324,3 +324,28 @@ def test_stage2_without_the_physics_terms_still_rescales_the_body(result, model)
     joint = replace(FAST.joint, outer_iterations=1, settle=False, **{t: 0.0 for t in PHYSICS_TERMS})
     rec = reconstruct(result[0], model, replace(FAST, joint=joint))
     assert abs(rec.stage2_log["body_rescale"] - 1.0) > 1e-3 and rec.stage2_log["physics"] == {}
+
+
+def test_a_sitter_whose_chair_was_not_detected_gets_a_seat_box(model):
+    """The bundled sitter without its chair's detection: a plain box goes under its seat, says
+    so in result.json, and Stage II puts the body on it; switched off, the body has no seat."""
+    from holoscene.io import parse_detections
+    from holoscene.scene.inferred import INFERRED_SEAT, SeatConfig
+
+    doc = json.loads(EXAMPLE.read_text())
+    doc["objects"] = [o for o in doc["objects"] if o["category"] != "chair"]
+    detections = parse_detections(doc)
+    rec = reconstruct(detections, model, FAST)
+    assert rec.object_sources == ("detection",) * len(doc["objects"]) + (INFERRED_SEAT,)
+    assert rec.stage2_log["support"] == "seat"
+    objects = result_json(rec)["objects"]
+    seat = objects[-1]
+    assert seat["source"] == INFERRED_SEAT and seat["detection_index"] is None and seat["input_category"] is None
+    assert [o["detection_index"] for o in objects[:-1]] == list(range(len(doc["objects"])))
+    # a chair-like box: 45 cm square, its top near the body's seat (the example sits at 0.4-0.5 m)
+    width, height, depth = seat["size"]
+    assert width == pytest.approx(0.45, abs=0.05) and depth == pytest.approx(0.45, abs=0.05)
+    assert 0.3 < height < 0.65
+    off = reconstruct(detections, model, replace(FAST, seat=SeatConfig(enabled=False)))
+    assert off.object_sources == ("detection",) * len(doc["objects"])
+    assert off.stage2_log["support"] == "feet"
