@@ -121,9 +121,14 @@ def test_overlay_has_the_image_and_a_top_view(result):
 def test_body_alone_works_without_objects(model):
     doc = json.loads(EXAMPLE.read_text())
     doc["objects"] = []
-    rec = reconstruct(parse_detections(doc), model, FAST)
+    from holoscene.scene.inferred import INFERRED_SEAT, SeatConfig
+
+    rec = reconstruct(parse_detections(doc), model, replace(FAST, seat=SeatConfig(enabled=False)))
     assert rec.categories == () and len(rec.bodies) == 1
     assert rec.scene.floor_y < 0  # the floor comes from the feet
+    # by default the sitter gets a seat box, the only object
+    seated = reconstruct(parse_detections(doc), model, FAST)
+    assert seated.categories == ("other",) and seated.object_sources == (INFERRED_SEAT,)
 
 
 def test_total_time_counts_the_body_fit_once(model):
@@ -253,8 +258,12 @@ def test_settle_puts_a_standing_body_on_the_floor_with_its_image_unchanged(model
 
     detections = load_detections(EXAMPLE.parent / "standing.json")
     soles = model.region_vertex_ids("soles").numpy()
+    from holoscene.scene.inferred import SeatConfig
+
     base = replace(FAST.joint, outer_iterations=2, settle_iterations=0)
-    rec = {on: reconstruct(detections, model, replace(FAST, joint=replace(base, settle=on))) for on in (True, False)}
+    # FAST fits sitting poses only: no seat box under this one, so that its feet carry it
+    fast = replace(FAST, seat=SeatConfig(enabled=False))
+    rec = {on: reconstruct(detections, model, replace(fast, joint=replace(base, settle=on))) for on in (True, False)}
     assert rec[True].stage2_log["support"] == "feet"
     lows = {}
     for on, r in rec.items():
