@@ -97,6 +97,18 @@ class BodyFitConfig:
         torch_threads: intra-op threads during the fit. The tensors are small, so one thread
             is as fast as two on an idle machine and many times faster on a loaded one (measured:
             6 s vs 30-55 s per body at load 8 on 2 cores); 0 keeps torch's setting.
+        default_focal_per_diagonal: None (the default) fits with the detections' intrinsics as
+            parsed. A number: when the detections carry no camera (``camera_given`` False), fit
+            with f = this x the image diagonal instead of :func:`Intrinsics.default_for_image`'s
+            f = diagonal (a horizontal field of view of 44-47 degrees, narrower than most
+            cameras': a phone's 26 mm-equivalent main camera is 0.60 x diagonal). The depth
+            scales with f, so the default's error is the body's depth error (issue 17). Stage I
+            only: the scene's camera (Stage II, ``result.json``) keeps the parsed intrinsics.
+        walking_starts: False (the default): the starts are ``modes`` only. True: two more
+            starts, ``walking_left`` and ``walking_right`` (:func:`walking_modes`: standing, arms
+            down, one thigh swung forward with its knee bent, the other leg straight), whose
+            asymmetric legs no symmetric mode reaches under its pose prior (issue 17: walking
+            bodies were fitted standing or sitting). Backends without a table keep ``modes``.
     """
 
     stages: tuple[BodyStage, ...] = field(default_factory=_default_stages)
@@ -111,6 +123,8 @@ class BodyFitConfig:
     lbfgs_lr: float = 1.0
     lbfgs_history: int = 20
     torch_threads: int = 1
+    default_focal_per_diagonal: float | None = None
+    walking_starts: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -349,14 +363,45 @@ def run_stage(problem: BodyProblem, params: BodyParams, stage: BodyStage, config
     return current.detach(), final, evaluations
 
 
+#: Walking starts per backend, a gait's mid-swing (textbook values, not fitted to a benchmark:
+#: swing hip flexed 30 degrees, swing knee 60, stance hip extended 10): (swing hip, swing knee,
+#: stance hip) bones of the left swing and their xyz rotations (radians) in the backend's axes;
+#: the right swing is the mirror image (y, z negated on the other side's bones).
+_WALKING: dict[str, tuple[tuple[str, tuple[float, float, float]], ...]] = {
+    "anny": (("upperleg01.L", (math.radians(-30.0), 0.0, 0.0)), ("lowerleg01.L", (math.radians(60.0), 0.0, 0.0)),
+             ("upperleg01.R", (math.radians(10.0), 0.0, 0.0))),
+}
+
+
+def walking_modes(model: BodyModel) -> dict[str, torch.Tensor]:
+    """``{"walking_left": (NB, 3), "walking_right": (NB, 3)}`` poses (radians): the model's
+    ``"standing"`` mode with the legs of :data:`_WALKING`; empty for a backend without a table."""
+    if model.name not in _WALKING:
+        return {}
+    out = {}
+    for name, mirror in (("walking_left", False), ("walking_right", True)):
+        pose = model.modes["standing"].clone()
+        for bone, xyz in _WALKING[model.name]:
+            value = torch.tensor(xyz, dtype=pose.dtype)
+            if mirror:
+                bone = bone[:-2] + (".R" if bone.endswith(".L") else ".L")
+            if bone.endswith(".R"):
+                value = value * torch.tensor([1.0, -1.0, -1.0], dtype=pose.dtype)
+            pose[model.free_bones.index(bone)] = value
+        out[name] = pose
+    return out
+
+
 def _starts(model: BodyModel, kps: np.ndarray, config: BodyFitConfig) -> tuple[list[str], torch.Tensor, torch.Tensor]:
     unknown = [m for m in config.modes if m not in model.modes]
     if unknown:
         raise ValueError(f"unknown pose modes {unknown}; the {model.name} model has {sorted(model.modes)}")
+    table = {**model.modes, **walking_modes(model)} if config.walking_starts else model.modes
+    mode_names = tuple(config.modes) + tuple(m for m in table if m not in model.modes)
     orientations = (False, True) if _needs_flip(kps, config) else (False,)
-    names = [f"{m}{'+flipped' if f else ''}" for f in orientations for m in config.modes]
-    modes = torch.stack([model.modes[m] for _ in orientations for m in config.modes])
-    flipped = torch.tensor([f for f in orientations for _ in config.modes])
+    names = [f"{m}{'+flipped' if f else ''}" for f in orientations for m in mode_names]
+    modes = torch.stack([table[m] for _ in orientations for m in mode_names])
+    flipped = torch.tensor([f for f in orientations for _ in mode_names])
     return names, modes, flipped
 
 
@@ -423,6 +468,7 @@ def fit_people(detections: Detections, model: BodyModel, config: BodyFitConfig =
     """
     t0 = time.perf_counter()
     n = max(len(detections.people), 1)
+    intr = fit_intrinsics(detections, config)
     results: list[PersonFit | SkippedPerson] = []
     with torch_threads(config.torch_threads):
         for i, person in enumerate(detections.people):
@@ -430,8 +476,21 @@ def fit_people(detections: Detections, model: BodyModel, config: BodyFitConfig =
                 if progress is not None:
                     progress(f"person {i}: {stage}", (i + fraction) / n)
 
-            results.append(fit_person(person, detections.intrinsics, model, config, person_progress, index=i))
+            results.append(fit_person(person, intr, model, config, person_progress, index=i))
     return BodyFitResult(tuple(results), config, time.perf_counter() - t0)
+
+
+def fit_intrinsics(detections: Detections, config: BodyFitConfig) -> Intrinsics:
+    """The camera Stage I fits with: the detections' intrinsics, or, when they carry no camera
+    and ``config.default_focal_per_diagonal`` is set, f = that x the image diagonal (px),
+    principal point unchanged."""
+    intr = detections.intrinsics
+    if config.default_focal_per_diagonal is None or detections.camera_given:
+        return intr
+    if not config.default_focal_per_diagonal > 0:
+        raise ValueError(f"default_focal_per_diagonal must be > 0, got {config.default_focal_per_diagonal}")
+    f = config.default_focal_per_diagonal * math.hypot(intr.width, intr.height)
+    return replace(intr, fx=f, fy=f)
 
 
 @contextlib.contextmanager

@@ -146,3 +146,57 @@ def test_default_generator_unchanged(model):
     obs = observe(bodies[0], NoiseConfig(), np.random.default_rng(3))
     assert obs.dropped == () and obs.swapped == ()
     assert obs.keypoints[5] == pytest.approx([585.9183, 195.9269, 0.8492], abs=2e-3)
+
+
+def test_fit_intrinsics_option_only_without_a_camera(drawn):
+    """BodyFitConfig.default_focal_per_diagonal (off by default) replaces the default focal
+    length of a camera-less document only."""
+    from dataclasses import replace
+
+    from holoscene.fit_body import BodyFitConfig, fit_intrinsics
+
+    without = next(b for b in drawn if not b.camera_given)
+    given = next(b for b in drawn if b.camera_given)
+    det = parse_detections(without.observation.document)
+    w, h = without.body.intrinsics.width, without.body.intrinsics.height
+    assert fit_intrinsics(det, BodyFitConfig()) == det.intrinsics
+    assert fit_intrinsics(det, BodyFitConfig()).fx == pytest.approx(math.hypot(w, h))
+    intr = fit_intrinsics(det, BodyFitConfig(default_focal_per_diagonal=0.6))
+    assert intr.fx == intr.fy == pytest.approx(0.6 * math.hypot(w, h))
+    assert (intr.cx, intr.cy, intr.width, intr.height) == (w / 2, h / 2, w, h)
+    det_given = parse_detections(given.observation.document)
+    assert fit_intrinsics(det_given, BodyFitConfig(default_focal_per_diagonal=0.6)) == det_given.intrinsics
+    with pytest.raises(ValueError, match="must be > 0"):
+        fit_intrinsics(det, replace(BodyFitConfig(), default_focal_per_diagonal=0.0))
+
+
+def test_walking_starts_lift_one_foot(model):
+    """BodyFitConfig.walking_starts' two starts: one heel at least 5 cm above the other, the
+    swing knee bent about 60 degrees, the other leg straight; the default starts unchanged."""
+    from holoscene.fit_body import BodyFitConfig, _starts, walking_modes
+
+    modes = walking_modes(model)
+    assert sorted(modes) == ["walking_left", "walking_right"]
+    for name, swing in (("walking_left", "left"), ("walking_right", "right")):
+        params = model.zero_params(1).with_(body_pose=modes[name][None])
+        with torch.no_grad():
+            kp = model(params).keypoints[0].numpy()  # canonical frame: y points down
+        stance = "right" if swing == "left" else "left"
+        assert kp[INDEX[f"{stance}_heel"], 1] - kp[INDEX[f"{swing}_heel"], 1] > 0.05
+        knee = {s: _angle_deg(kp, f"{s}_hip", f"{s}_knee", f"{s}_ankle") for s in ("left", "right")}
+        assert 180.0 - knee[swing] == pytest.approx(60.0, abs=8.0)
+        assert knee[stance] > 170.0
+    kps = np.zeros((23, 3))
+    kps[:, :2] = np.random.default_rng(0).uniform(100, 400, size=(23, 2))
+    kps[:, 2] = 1.0
+    names, _, _ = _starts(model, kps, BodyFitConfig())
+    assert names == [n for n in names if "walking" not in n] and len(names) in (12, 24)
+    with_walk, stacked, _ = _starts(model, kps, BodyFitConfig(walking_starts=True))
+    assert len(with_walk) == len(names) + 2 * (len(names) // 12)
+    assert with_walk[: len(BodyFitConfig().modes)] == names[: len(BodyFitConfig().modes)]
+    assert torch.equal(stacked[with_walk.index("walking_left")], modes["walking_left"])
+
+
+def _angle_deg(kp: np.ndarray, a: str, b: str, c: str) -> float:
+    u, v = kp[INDEX[a]] - kp[INDEX[b]], kp[INDEX[c]] - kp[INDEX[b]]
+    return float(np.degrees(np.arccos(u @ v / np.linalg.norm(u) / np.linalg.norm(v))))
