@@ -48,7 +48,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +62,7 @@ from holoscene import metrics
 from holoscene.body.keypoints import INDEX
 from holoscene.body.model import BodyModel
 from holoscene.camera import Intrinsics
-from holoscene.fit_body import BodyFitConfig, PersonFit, fit_people
+from holoscene.fit_body import BodyFitConfig, PersonFit, fit_intrinsics, fit_people
 from holoscene.io import parse_detections
 from holoscene.synth.body import (
     POSE_CLASSES,
@@ -271,11 +271,22 @@ class StratRecord:
     fit_height_m: float
     true_height_m: float
     fit_mode: str
+    fov_deg: float
+    focal_ratio: float  # focal length the fit used / the true one
+    fit_leg_angles: list
+    true_leg_angles: list
 
 
-def fit_stratified(model: BodyModel, sb: StratifiedBody, config: BodyFitConfig) -> StratRecord | None:
-    """Fit one stratified body's detections and compare with its truth; None when skipped."""
-    detections = parse_detections(sb.observation.document)
+def fit_stratified(model: BodyModel, sb: StratifiedBody, config: BodyFitConfig,
+                   camera_always_given: bool = False) -> StratRecord | None:
+    """Fit one stratified body's detections and compare with its truth; None when skipped.
+    ``camera_always_given``: put the true camera into every document (a diagnosis: the strata
+    then still say whether the sampler gave it)."""
+    document = dict(sb.observation.document)
+    if camera_always_given:
+        intr = sb.body.intrinsics
+        document["camera"] = {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy}
+    detections = parse_detections(document)
     t0, c0 = time.perf_counter(), time.process_time()
     result = fit_people(detections, model, config)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -292,7 +303,10 @@ def fit_stratified(model: BodyModel, sb: StratifiedBody, config: BodyFitConfig) 
         err2d=metrics.keypoint_error_px(fit.keypoints2d, body.keypoints2d),
         mode_ok=pose_mode_right(fit.keypoints3d, body.keypoints3d), seconds=seconds, cpu_seconds=cpu,
         person_px=sb.person_height_px, fit_height_m=standing_height_m(model, fit.params.shape[0]),
-        true_height_m=body.height_m, fit_mode=fit.mode)
+        true_height_m=body.height_m, fit_mode=fit.mode, fov_deg=sb.fov_deg,
+        focal_ratio=fit_intrinsics(detections, config).fx / body.intrinsics.fx,
+        fit_leg_angles=leg_angles_deg(fit.keypoints3d).round(1).tolist(),
+        true_leg_angles=leg_angles_deg(body.keypoints3d).round(1).tolist())
 
 
 STRAT_HEADER = (f"{'stratum':<22}{'n':>4}{'PJE':>8}{'PJE med':>8}{'p-PJE':>8}{'depth%':>8}{'|depth|%':>9}{'2D px':>7}"
@@ -332,14 +346,15 @@ def print_stratified(records: list[StratRecord], reference_ms: float) -> None:
 
 
 def run_stratified(model: BodyModel, first_seed: int, n: int, config: BodyFitConfig,
-                   json_path: str | None) -> int:
+                   json_path: str | None, sampler: StratifiedConfig,
+                   camera_always_given: bool = False) -> int:
     """The stratified benchmark on seeds ``first_seed`` .. ``first_seed + n - 1``."""
     reference_ms = anny_reference_ms(model)
     held_out = first_seed >= STRATIFIED_FIRST_SEED
     t0 = time.perf_counter()
     records: list[StratRecord] = []
     for k, seed in enumerate(range(first_seed, first_seed + n)):
-        rec = fit_stratified(model, sample_stratified_body(model, seed), config)
+        rec = fit_stratified(model, sample_stratified_body(model, seed, sampler), config, camera_always_given)
         if rec is not None:
             records.append(rec)
         print(f"\r{k + 1}/{n} fits, {time.perf_counter() - t0:.0f} s", end="", file=sys.stderr)
@@ -348,6 +363,12 @@ def run_stratified(model: BodyModel, first_seed: int, n: int, config: BodyFitCon
     print(f"Stage I body fit, stratified: {model.name} bodies of seeds {first_seed}-{first_seed + n - 1} "
           f"({'HELD OUT' if held_out else 'tuning'}), torch threads {torch.get_num_threads()}, "
           f"{len(records)}/{n} fits, {time.perf_counter() - t0:.0f} s total")
+    if config != BodyFitConfig():
+        changed = {k: v for k, v in config.to_dict().items() if v != BodyFitConfig().to_dict()[k]}
+        print(f"BodyFitConfig changed from the defaults: {changed}")
+    if sampler != StratifiedConfig() or camera_always_given:
+        print(f"diagnosis: noise levels {sampler.noise_levels_px} px"
+              f"{', the true camera in every document' if camera_always_given else ''}")
     print(machine_line())
     print(f"reference: one full {model.name} forward + backward {reference_ms:.1f} ms before the fits, "
           f"{reference_end:.1f} ms after (median of 20 each; t/ref uses the first)")
@@ -370,6 +391,15 @@ def main(argv: list[str] | None = None) -> int:
                         help="the stratified benchmark (issue 17), one body per seed; see the docstring")
     parser.add_argument("--first-seed", type=int, default=STRATIFIED_FIRST_SEED,
                         help="--stratified: first seed (>= 1000 is held out; tune on 0-999)")
+    parser.add_argument("--strat-noise", type=float, nargs="+",
+                        help="--stratified diagnosis: these noise levels (px) instead of 0 4 8 (the same "
+                             "bodies, missing keypoints, swaps and noise directions)")
+    parser.add_argument("--default-focal-per-diagonal", type=float,
+                        help="--stratified: BodyFitConfig.default_focal_per_diagonal (off by default)")
+    parser.add_argument("--walking-starts", action="store_true",
+                        help="--stratified: BodyFitConfig.walking_starts (off by default)")
+    parser.add_argument("--camera-always-given", action="store_true",
+                        help="--stratified diagnosis: the true camera in every document")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (0: torch's default; 1 is far faster on a shared machine)")
     parser.add_argument("--json", help="write every record to this file")
@@ -387,7 +417,13 @@ def main(argv: list[str] | None = None) -> int:
 
         model = get_anny_body()
     if args.stratified:
-        return run_stratified(model, args.first_seed, args.n or STRATIFIED_N, BodyFitConfig(), args.json)
+        sampler = StratifiedConfig()
+        if args.strat_noise:
+            sampler = replace(sampler, noise_levels_px=tuple(args.strat_noise))
+        config = BodyFitConfig(default_focal_per_diagonal=args.default_focal_per_diagonal,
+                               walking_starts=args.walking_starts)
+        return run_stratified(model, args.first_seed, args.n or STRATIFIED_N, config, args.json,
+                              sampler, args.camera_always_given)
     args.n = 50 if args.n is None else args.n
     bodies = generate_bodies(model, args.n, seed=args.seed)
     records: list[Record] = []
