@@ -275,6 +275,7 @@ class StratRecord:
     focal_ratio: float  # focal length the fit used / the true one
     fit_leg_angles: list
     true_leg_angles: list
+    start_losses: dict  # the final loss of each start that went on to the last stage
 
 
 def fit_stratified(model: BodyModel, sb: StratifiedBody, config: BodyFitConfig,
@@ -306,7 +307,8 @@ def fit_stratified(model: BodyModel, sb: StratifiedBody, config: BodyFitConfig,
         true_height_m=body.height_m, fit_mode=fit.mode, fov_deg=sb.fov_deg,
         focal_ratio=fit_intrinsics(detections, config).fx / body.intrinsics.fx,
         fit_leg_angles=leg_angles_deg(fit.keypoints3d).round(1).tolist(),
-        true_leg_angles=leg_angles_deg(body.keypoints3d).round(1).tolist())
+        true_leg_angles=leg_angles_deg(body.keypoints3d).round(1).tolist(),
+        start_losses=dict(fit.start_losses))
 
 
 STRAT_HEADER = (f"{'stratum':<22}{'n':>4}{'PJE':>8}{'PJE med':>8}{'p-PJE':>8}{'depth%':>8}{'|depth|%':>9}{'2D px':>7}"
