@@ -618,7 +618,7 @@ def support_depth(body: _Body, state: SceneState, band_m: float) -> float:
 
 
 def _clear_of_objects(state: SceneState, verts_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor,
-                      angle: float, allowance_m: float = 0.005, halvings: int = 4) -> float:
+                      angle: float, allowance_m: float = 0.0, halvings: int = 4) -> float:
     """``angle`` halved (up to ``halvings`` times, then 0) until the body's (P, 3) points turned
     by it about ``axis`` through ``pivot`` are no deeper inside any object than unturned plus
     ``allowance_m``: a lean must not push a hand into its table (training seed 2)."""

@@ -436,8 +436,8 @@ def test_a_lean_into_a_table_is_cut_back_until_the_body_is_clear_of_it():
         q = ((points.double() - pivot) @ turn.T + pivot).numpy() - centre[0]
         return float(max(0.0, (size / 2 - np.abs(q)).min(axis=1).max()))
 
-    def expected(points, theta):  # the first of theta, theta / 2, ... (four halvings), then 0
-        limit = depth(points, 0.0) + 0.005
+    def expected(points, theta, allowance=0.005):  # the first of theta, theta / 2, ... (4 halvings), then 0
+        limit = depth(points, 0.0) + allowance
         for k in range(5):
             if depth(points, theta / 2**k) <= limit:
                 return theta / 2**k
@@ -446,8 +446,14 @@ def test_a_lean_into_a_table_is_cut_back_until_the_body_is_clear_of_it():
     for points, theta in ((hand, math.radians(-10)), (hand, math.radians(10)),
                           (hand + torch.tensor([0.0, 0.0, -0.07]), math.radians(-10))):
         want = expected(points, theta)
-        got = _clear_of_objects(state, points, pivot, axis, theta)
+        got = _clear_of_objects(state, points, pivot, axis, theta, allowance_m=0.005)
         assert got == pytest.approx(want), (theta, got, want)
     # the cases mean something: into the table the lean is cut, away from it it is not
     assert expected(hand, math.radians(-10)) == pytest.approx(math.radians(-5))
     assert expected(hand, math.radians(10)) == pytest.approx(math.radians(10))
+    # by default no deeper at all (the hand inside by 2 cm may not go in farther)
+    inside = hand + torch.tensor([0.0, 0.0, -0.07])
+    for points in (hand, inside):
+        want = expected(points, math.radians(-10), allowance=0.0)
+        assert _clear_of_objects(state, points, pivot, axis, math.radians(-10)) == pytest.approx(want)
+    assert expected(inside, math.radians(-10), allowance=0.0) == 0.0
