@@ -369,7 +369,7 @@ def run_stratified(model: BodyModel, first_seed: int, n: int, config: BodyFitCon
         changed = {k: v for k, v in config.to_dict().items() if v != BodyFitConfig().to_dict()[k]}
         print(f"BodyFitConfig changed from the defaults: {changed}")
     if sampler != StratifiedConfig() or camera_always_given:
-        print(f"diagnosis: noise levels {sampler.noise_levels_px} px"
+        print(f"diagnosis: noise levels {sampler.noise_levels_px} px, shape_std {sampler.shape_std:g}"
               f"{', the true camera in every document' if camera_always_given else ''}")
     print(machine_line())
     print(f"reference: one full {model.name} forward + backward {reference_ms:.1f} ms before the fits, "
@@ -400,6 +400,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="--stratified: BodyFitConfig.default_focal_per_diagonal (off by default)")
     parser.add_argument("--walking-starts", action="store_true",
                         help="--stratified: BodyFitConfig.walking_starts (off by default)")
+    parser.add_argument("--strat-shape-std", type=float,
+                        help="--stratified diagnosis: StratifiedConfig.shape_std (default 1: heights sd 0.1 m)")
     parser.add_argument("--camera-always-given", action="store_true",
                         help="--stratified diagnosis: the true camera in every document")
     parser.add_argument("--threads", type=int, default=1,
@@ -422,6 +424,8 @@ def main(argv: list[str] | None = None) -> int:
         sampler = StratifiedConfig()
         if args.strat_noise:
             sampler = replace(sampler, noise_levels_px=tuple(args.strat_noise))
+        if args.strat_shape_std is not None:
+            sampler = replace(sampler, shape_std=args.strat_shape_std)
         config = BodyFitConfig(default_focal_per_diagonal=args.default_focal_per_diagonal,
                                walking_starts=args.walking_starts)
         return run_stratified(model, args.first_seed, args.n or STRATIFIED_N, config, args.json,
