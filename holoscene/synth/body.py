@@ -348,9 +348,10 @@ STRATIFIED_POSE_CLASSES: tuple[str, ...] = ("standing", "sitting", "crouching", 
 LEG_KEYPOINTS: tuple[str, ...] = tuple(f"{side}_{p}" for p in ("knee", "ankle", "big_toe", "small_toe", "heel")
                                        for side in ("left", "right"))
 
-# Walking per backend: (swing-leg bone, stance-leg bone, their knees, lower and upper xyz degrees
-# of the swing hip, swing knee, stance hip, stance knee), in the backend's bone axes. Anny: x < 0
-# at the hip swings the thigh forward, x > 0 at the knee bends it (sitting is -90 / +90).
+# Walking per backend, for a left swing: the bones (swing hip, swing knee, stance hip, stance
+# knee) and, in the same order, the lower and upper xyz rotations (degrees, in the left side's
+# axes; the right swing is the mirror image). Anny: x < 0 at the hip swings the thigh forward,
+# x > 0 at the knee bends it (sitting is -90 / +90).
 _WALK: dict[str, tuple[tuple[str, str, str, str], tuple[tuple[tuple[float, ...], tuple[float, ...]], ...]]] = {
     "anny": (("upperleg01.L", "lowerleg01.L", "upperleg01.R", "lowerleg01.R"),
              (((-45.0, -5.0, -5.0), (-20.0, 5.0, 5.0)),   # swing hip: thigh forward
