@@ -166,8 +166,9 @@ def _detector_ready() -> None:
 
 
 #: measured on the committed set (README.md there); the assertions allow a little less
-PERSON_RECALL_MIN = 0.3  # measured 10 of 28 (0.357): the detector misses small and cut-off people
-FALSE_PEOPLE_MAX = 0.25  # measured 0.08 (2 false people in 24 images)
+#: BlazePose + MoveNet (holoscene.detect.FusionConfig): 21 of 28 (0.75); BlazePose alone found 10 (0.357)
+PERSON_RECALL_MIN = 0.65
+FALSE_PEOPLE_MAX = 0.1  # measured 0.04 (1 false person in 24 images; BlazePose alone: 2)
 
 
 def test_the_person_detector_finds_the_rendered_people():
