@@ -179,7 +179,8 @@ class JointFitConfig:
     settle_iterations: int = 60
     #: the physics terms act in the body steps of the last this many rounds only (and in the
     #: settle); the other rounds read the active vertices alone (see :func:`_refresh`), not the
-    #: whole subset that the centre of mass needs
+    #: whole subset that the centre of mass needs. 5 made Stage II about 10 % faster and was worse
+    #: (training seeds 0-19: 70 % passing against 75 %, PJE 191 against 155 mm)
     physics_rounds: int = 20
     #: before the settle, lean a body on its feet about its support centre around the floor axis
     #: across the camera ray until its centre of mass is over the support along the ray
