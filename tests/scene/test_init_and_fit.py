@@ -457,3 +457,36 @@ def test_a_lean_into_a_table_is_cut_back_until_the_body_is_clear_of_it():
         want = expected(points, math.radians(-10), allowance=0.0)
         assert _clear_of_objects(state, points, pivot, axis, math.radians(-10)) == pytest.approx(want)
     assert expected(inside, math.radians(-10), allowance=0.0) == 0.0
+
+
+def test_support_depth_is_the_centre_of_mass_distance_inside_the_sole_polygon(anny_body):
+    from types import SimpleNamespace
+
+    from scipy.spatial import ConvexHull
+
+    from holoscene.body.model import standing_rest
+    from holoscene.fit_joint import _make_body, support_depth
+    from holoscene.losses import physics as LP
+
+    model = anny_body
+    params = standing_rest(model, torch.zeros(model.num_shape))
+    up = torch.as_tensor(root_up(model, params), dtype=torch.float32)
+    rot = _rotation_taking(up, torch.tensor([0.0, 1.0, 0.0]))
+    body = _make_body(model, params, None, rot, JointFitConfig())
+    verts = (model(params, vertex_ids=body.subset).vertices[0] @ rot.T).double()
+    floor = float(verts[body.subset_foot >= 0, 1].min()) - 0.001
+    state = SimpleNamespace(floor_y=torch.tensor(floor))
+    got = support_depth(body, state, 0.01)
+    # slow reference: the distance from the centre of mass to the densely sampled boundary of the
+    # hull of the in-band sole points, positive inside
+    com = LP.centre_of_mass(verts, body.subset_volume.double(), body.subset_count.double())[[0, 2]].numpy()
+    soles = verts[body.subset_foot >= 0].numpy()
+    band = soles[soles[:, 1] - floor <= 0.01][:, [0, 2]]
+    ring = band[ConvexHull(band).vertices]
+    t = np.linspace(0.0, 1.0, 400)[:, None]
+    boundary = np.concatenate([a + t * (b - a) for a, b in zip(ring, np.roll(ring, -1, axis=0))])
+    distance = np.linalg.norm(boundary - com, axis=1).min()
+    assert got == pytest.approx(distance, abs=2e-4)
+    assert got > 0.02  # a body standing at rest: well inside its feet
+    # 3 cm above the floor, no sole point is in the 1 cm band
+    assert support_depth(body, SimpleNamespace(floor_y=torch.tensor(floor - 0.03)), 0.01) == -math.inf
