@@ -115,6 +115,9 @@ class Reconstruction:
     #: per object: "detection" (``detections.objects[i]``, in order) or "inferred_seat" (a box
     #: added under a sitting body, after the detected ones: holoscene.scene.inferred)
     object_sources: tuple[str, ...] = ()
+    #: the spreads (radians) of the tilt prior pitch and roll were fitted with (a measured or
+    #: a lines tilt); None when the scene alone set them
+    tilt_sigma: tuple[float, float] | None = None
 
 
 def _snapshot(state: SceneState) -> SceneSnapshot:
@@ -272,7 +275,16 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           timings, config, tuple(f.index for f in fits),
                           tuple(detections.people[f.index].keypoints for f in fits), stage2_log,
                           camera_source(detections), detections.intrinsics_source,
-                          tuple(_detector(detections.people[f.index]) for f in fits), tuple(sources))
+                          tuple(_detector(detections.people[f.index]) for f in fits), tuple(sources),
+                          _tilt_sigma(detections))
+
+
+def _tilt_sigma(detections: Detections) -> tuple[float, float] | None:
+    """(pitch, roll) spreads of the detections' camera tilt, or None without one."""
+    tilt = detections.camera_tilt
+    if tilt is None:
+        return None
+    return float(tilt.sigma), float(tilt.sigma if tilt.roll_sigma is None else tilt.roll_sigma)
 
 
 def _detector(person) -> dict | None:
@@ -319,8 +331,10 @@ def result_json(rec: Reconstruction) -> dict:
     ``category`` (the canonical one; ``input_category`` as detected), ``template``, ``center`` (camera frame),
     ``center_world``, ``size`` (full extents x, y = up, z), ``yaw`` (radians about world up),
     ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians), ``source``
-    of pitch/roll ("tilt", "lines" or "scene", :func:`camera_source`) and ``intrinsics_source``
-    ("given", "lines" or "default").
+    of pitch/roll ("tilt", "lines" or "scene", :func:`camera_source`), ``pitch_sigma`` and
+    ``roll_sigma`` (radians: the spread of the tilt prior they were fitted with, an upper bound of
+    their error's spread; null when the scene alone set them: no uncertainty is estimated then)
+    and ``intrinsics_source`` ("given", "lines" or "default").
     ``floor``: ``normal`` (unit, pointing up, camera frame) and ``offset`` (metres) with
     normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height. ``stage2``:
     the joint fit's counters (``body_steps_skipped``: diverged body steps, kept at the last body;
@@ -348,6 +362,8 @@ def result_json(rec: Reconstruction) -> dict:
                    "world_from_camera": rot.tolist()},
         "camera": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width,
                    "height": intr.height, "pitch": snap.pitch, "roll": snap.roll, "source": rec.camera_source,
+                   "pitch_sigma": None if rec.tilt_sigma is None else rec.tilt_sigma[0],
+                   "roll_sigma": None if rec.tilt_sigma is None else rec.tilt_sigma[1],
                    "intrinsics_source": rec.intrinsics_source},
         "floor": {"normal": normal.tolist(), "offset": offset, "floor_y": snap.floor_y},
         "layout": {"center_world": snap.layout_centre.tolist(), "size": snap.layout_size.tolist(), "yaw": 0.0},

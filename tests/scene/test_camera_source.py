@@ -45,6 +45,9 @@ def test_camera_source_in_result_json(model):
     cam = results["lines"]["camera"]
     assert abs(cam["pitch"] - 0.10) < math.radians(0.5) and abs(cam["roll"] + 0.05) < math.radians(0.5)
     assert abs(results["scene"]["camera"]["pitch"] - 0.10) > math.radians(5.0)
+    # the spreads the camera was fitted with: the lines' own, none from the scene alone
+    assert (cam["pitch_sigma"], cam["roll_sigma"]) == (0.002, 0.001)
+    assert results["scene"]["camera"]["pitch_sigma"] is None and results["scene"]["camera"]["roll_sigma"] is None
     measured = parse_detections(_objects_only(camera_tilt={"pitch": 0.1, "roll": 0.0}))
     assert camera_source(measured) == "tilt" and measured.camera_tilt.roll_sigma is None
     default = parse_detections({k: v for k, v in _objects_only().items() if k != "camera"})
