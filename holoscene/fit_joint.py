@@ -205,6 +205,10 @@ class JointFitConfig:
     #: where its image puts it, the fits 2-10; training seed 4 (a sitter fitted as crouching, no
     #: seat) went 18 degrees, its 2D error to 12 px, and stayed off balance
     lean_max_deg: float = 10.0
+    #: also lean about the camera ray itself (sideways in the image) by up to this much a pass
+    #: (degrees), at three times the cost of the lean across the ray (:func:`lean_rotation`);
+    #: 0: across the ray only
+    lean_side_max_deg: float = 0.0
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -564,8 +568,35 @@ def lean_angle(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor,
     return float(theta[ok[0]] if ok.numel() else theta[depth.argmax()])
 
 
+def lean_rotation(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor, side_axis: torch.Tensor,
+                  support_xz: torch.Tensor, margin_m: float, max_rad: float, side_max_rad: float,
+                  side_weight: float = 3.0, steps: int = 61, side_steps: int = 21) -> torch.Tensor:
+    """:func:`lean_angle` in two directions: the (3,) rotation vector ``a * axis + s * side_axis``
+    (world, about ``pivot``) of least ``|a| + side_weight |s|`` that puts the floor projection of
+    ``com_world`` ``margin_m`` inside the hull of ``support_xz``, or the deepest when none does;
+    ``a`` on ``steps`` angles in [-max_rad, max_rad], ``s`` on ``side_steps`` in
+    [-side_max_rad, side_max_rad]. A turn about the ray (``side_axis``) tilts the body sideways in
+    the image, hence its weight."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        eq = torch.as_tensor(ConvexHull(support_xz.double().numpy()).equations)
+    except (QhullError, ValueError):
+        return torch.zeros(3, dtype=torch.float64)
+    a = max_rad * torch.linspace(-1.0, 1.0, steps, dtype=torch.float64)
+    b = side_max_rad * torch.linspace(-1.0, 1.0, side_steps, dtype=torch.float64)
+    aa, bb = torch.meshgrid(a, b, indexing="ij")
+    rotvecs = aa.reshape(-1, 1) * axis.double() + bb.reshape(-1, 1) * side_axis.double()  # (N, 3)
+    turned = pivot.double() + (axis_angle_to_matrix(rotvecs) @ (com_world.double() - pivot.double())[:, None])[..., 0]
+    depth = -(turned[:, [0, 2]] @ eq[:, :2].T + eq[:, 2]).max(dim=1).values
+    cost = aa.reshape(-1).abs() + side_weight * bb.reshape(-1).abs()
+    ok = depth >= margin_m
+    pick = int(torch.where(ok, cost, torch.full_like(cost, math.inf)).argmin()) if bool(ok.any()) else int(depth.argmax())
+    return rotvecs[pick]
+
+
 def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m: float = 0.01,
-          max_rad: float = math.radians(15.0)) -> float:
+          max_rad: float = math.radians(15.0), side_max_rad: float = 0.0) -> float:
     """Turn the body about its feet (global orientation and translation, camera frame) around
     the floor axis across the camera ray: by :func:`lean_over_support` (the centre of mass over
     the pivot), or with ``margin_m`` by the smallest turn that puts it that far inside the
@@ -585,7 +616,14 @@ def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m:
                 support = verts[~torch.isnan(body.subset_bottom)]
             if axis is None or len(support) < 3:
                 return 0.0
-            angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m, max_rad)
+            if side_max_rad > 0.0:  # also about the ray itself (sideways in the image)
+                side = torch.tensor([pivot[0], 0.0, pivot[2]], dtype=torch.float64)
+                side = side / side.norm()
+                turn = lean_rotation(com, pivot, axis, side, support[:, [0, 2]], margin_m, max_rad, side_max_rad)
+                angle = float(turn.norm())
+                axis = turn / angle if angle > 0.0 else axis
+            else:
+                angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m, max_rad)
             rotvec = axis * _clear_of_objects(state, verts, pivot, axis, angle)
         rot = body.rot.double()
         turn = rot.T @ axis_angle_to_matrix(rotvec) @ rot  # the same turn in the camera frame
@@ -942,7 +980,8 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         best = (support_depth(b, state, config.support_band_m), b.params, 0.0)
         for _ in range(config.lean_passes):
             budget = math.radians(max(config.lean_max_deg - lean_deg, 0.0))
-            angle = _lean(b, state, config.lean_margin_m, config.support_band_m, budget)
+            angle = _lean(b, state, config.lean_margin_m, config.support_band_m, budget,
+                          math.radians(config.lean_side_max_deg))
             lean_deg += math.degrees(angle)
             logger.debug("stage II: body leant %.1f deg over its feet, feet planted (objective %.3g)",
                          math.degrees(angle), _plant_feet(b, state, config))

@@ -490,3 +490,33 @@ def test_support_depth_is_the_centre_of_mass_distance_inside_the_sole_polygon(an
     assert got > 0.02  # a body standing at rest: well inside its feet
     # 3 cm above the floor, no sole point is in the 1 cm band
     assert support_depth(body, SimpleNamespace(floor_y=torch.tensor(floor - 0.03)), 0.01) == -math.inf
+
+
+def test_lean_rotation_turns_about_the_ray_only_where_it_must():
+    from holoscene.body.model import axis_angle_to_matrix
+    from holoscene.fit_joint import lean_rotation
+
+    # the ray along -z (pivot at the origin, straight ahead): axis x turns in the y-z plane (along
+    # the ray), side axis z turns in the x-y plane (across it); support 20 x 30 cm
+    support = torch.tensor([[-0.1, -0.15], [0.1, -0.15], [0.1, 0.15], [-0.1, 0.15]], dtype=torch.float64)
+    pivot = torch.zeros(3, dtype=torch.float64)
+    axis, side = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64), torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64)
+    com = torch.tensor([0.12, 1.0, 0.05], dtype=torch.float64)  # 2 cm outside across the ray
+    rv = lean_rotation(com, pivot, axis, side, support, 0.02, math.radians(10), math.radians(5), steps=41, side_steps=21)
+    # slow reference: every grid point by hand, the cheapest one 2 cm inside
+    best = None
+    for a in np.linspace(-math.radians(10), math.radians(10), 41):
+        for s in np.linspace(-math.radians(5), math.radians(5), 21):
+            v = torch.tensor(a * axis.numpy() + s * side.numpy())
+            p = (axis_angle_to_matrix(v) @ com)[[0, 2]].numpy()
+            inside = min(0.1 - abs(p[0]), 0.15 - abs(p[1]))
+            cost = abs(a) + 3 * abs(s)
+            if inside >= 0.02 and (best is None or cost < best[0] - 1e-12):
+                best = (cost, v)
+    assert best is not None
+    assert torch.allclose(rv, best[1], atol=1e-9)
+    assert abs(float(rv @ side)) > 0  # it had to turn about the ray
+    # along the ray only, the same centre of mass stays outside whatever the angle
+    along = lean_rotation(com, pivot, axis, side, support, 0.02, math.radians(10), 0.0, steps=41, side_steps=1)
+    p = (axis_angle_to_matrix(along) @ com)[[0, 2]]
+    assert float(p[0]) > 0.1 - 1e-9
