@@ -207,7 +207,8 @@ class JointFitConfig:
     lean_max_deg: float = 10.0
     #: also lean about the camera ray itself (sideways in the image) by up to this much a pass
     #: (degrees), at three times the cost of the lean across the ray (:func:`lean_rotation`);
-    #: 0: across the ray only
+    #: 0: across the ray only. Off: at 3, training seeds 0-19 kept 75 % passing and the 2D error
+    #: rose 3.86 -> 4.42 px (docs/experiments.md)
     lean_side_max_deg: float = 0.0
 
     def weights(self) -> dict[str, float]:
