@@ -44,23 +44,10 @@ from holoscene.body.keypoints import INDEX, to_internal
 from holoscene.detect import PoseConfig, detect_people, detections_from_image, load_image
 from holoscene.metrics import iou_2d
 
-MIN_VISIBLE, MIN_VISIBLE_PX = 0.1, 200  # as render_scenes.countable
-BOX_KEYPOINTS = np.array([i for n, i in INDEX.items() if "small_toe" not in n])
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from image_fit import countable, keypoint_box  # the photo-path benchmark's counting rules
+
 DETECTORS = {"BlazePose": PoseConfig(fusion=None), "BlazePose+MoveNet": PoseConfig()}
-
-
-def countable(entry: dict) -> bool:
-    return entry["bbox"] is not None and entry["visible_fraction"] >= MIN_VISIBLE and \
-        entry["visible_pixels"] >= MIN_VISIBLE_PX
-
-
-def keypoint_box(keypoints: np.ndarray, width: int, height: int, min_conf: float = 0.3) -> np.ndarray | None:
-    """(4,) box of the internal (23, 3) keypoints inside the image with confidence >= ``min_conf``."""
-    k = np.asarray(keypoints)[BOX_KEYPOINTS]
-    ok = (k[:, 2] >= min_conf) & (k[:, 0] >= 0) & (k[:, 0] <= width) & (k[:, 1] >= 0) & (k[:, 1] <= height)
-    if ok.sum() < 2:
-        return None
-    return np.array([k[ok, 0].min(), k[ok, 1].min(), k[ok, 0].max(), k[ok, 1].max()])
 
 
 def truth_boxes(gt: dict) -> list[np.ndarray | None]:
