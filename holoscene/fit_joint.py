@@ -542,6 +542,19 @@ def lean_over_support(com_world: torch.Tensor, sole_points_world: torch.Tensor,
     return axis * -math.atan2(along, max(height, 1e-3)), pivot
 
 
+def hull_depth(support_xz: torch.Tensor, points_xz: torch.Tensor) -> torch.Tensor | None:
+    """(N,) how far each of the (N, 2) floor points lies inside the convex hull of the (P, 2)
+    ``support_xz`` (metres; negative outside: the largest facet violation, a lower bound of the
+    distance), or None when the hull is degenerate (fewer than three points, a line)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        eq = torch.as_tensor(ConvexHull(support_xz.double().numpy()).equations)  # n.p + c <= 0 inside
+    except (QhullError, ValueError):
+        return None
+    return -(points_xz.double() @ eq[:, :2].T + eq[:, 2]).max(dim=1).values
+
+
 def lean_angle(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor, support_xz: torch.Tensor,
                margin_m: float, max_rad: float = math.radians(15.0), steps: int = 241) -> float:
     """The smallest turn (radians) about the unit ``axis`` through ``pivot`` (world, horizontal)
@@ -550,21 +563,15 @@ def lean_angle(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor,
     when no turn within ``max_rad`` does, the one that puts it deepest (least outside). Searched
     on ``steps`` (odd) angles in [-max_rad, max_rad], zero among them. (The lean to the pivot itself, the first choice,
     took seed 15 of the training scenes from 45 to 187 mm PJE where 28 mm of lean was missing.)"""
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        eq = torch.as_tensor(ConvexHull(support_xz.double().numpy()).equations)  # n.p + c <= 0 inside
-    except (QhullError, ValueError):
-        return 0.0
     half = max(steps // 2, 1)
     theta = max_rad * torch.arange(-half, half + 1, dtype=torch.float64) / half  # 0 exactly in it
     theta = theta[torch.argsort(theta.abs(), stable=True)]
     k = axis.double() / axis.double().norm()
-    r = com_world.double() - pivot.double()
-    cos, sin = torch.cos(theta)[:, None], torch.sin(theta)[:, None]
-    turned = pivot.double() + r * cos + torch.linalg.cross(k.expand(len(theta), 3), r.expand(len(theta), 3)) * sin \
-        + k * (k @ r) * (1 - cos)  # Rodrigues, (T, 3)
-    depth = -(turned[:, [0, 2]] @ eq[:, :2].T + eq[:, 2]).max(dim=1).values  # (T,) inside distance
+    turned = pivot.double() + (axis_angle_to_matrix(theta[:, None] * k)
+                               @ (com_world.double() - pivot.double())[:, None])[..., 0]  # (T, 3)
+    depth = hull_depth(support_xz, turned[:, [0, 2]])
+    if depth is None:
+        return 0.0
     ok = torch.nonzero(depth >= margin_m).squeeze(1)
     return float(theta[ok[0]] if ok.numel() else theta[depth.argmax()])
 
@@ -578,18 +585,14 @@ def lean_rotation(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tens
     ``a`` on ``steps`` angles in [-max_rad, max_rad], ``s`` on ``side_steps`` in
     [-side_max_rad, side_max_rad]. A turn about the ray (``side_axis``) tilts the body sideways in
     the image, hence its weight."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        eq = torch.as_tensor(ConvexHull(support_xz.double().numpy()).equations)
-    except (QhullError, ValueError):
-        return torch.zeros(3, dtype=torch.float64)
     a = max_rad * torch.linspace(-1.0, 1.0, steps, dtype=torch.float64)
     b = side_max_rad * torch.linspace(-1.0, 1.0, side_steps, dtype=torch.float64)
     aa, bb = torch.meshgrid(a, b, indexing="ij")
     rotvecs = aa.reshape(-1, 1) * axis.double() + bb.reshape(-1, 1) * side_axis.double()  # (N, 3)
     turned = pivot.double() + (axis_angle_to_matrix(rotvecs) @ (com_world.double() - pivot.double())[:, None])[..., 0]
-    depth = -(turned[:, [0, 2]] @ eq[:, :2].T + eq[:, 2]).max(dim=1).values
+    depth = hull_depth(support_xz, turned[:, [0, 2]])
+    if depth is None:
+        return torch.zeros(3, dtype=torch.float64)
     cost = aa.reshape(-1).abs() + side_weight * bb.reshape(-1).abs()
     ok = depth >= margin_m
     pick = int(torch.where(ok, cost, torch.full_like(cost, math.inf)).argmin()) if bool(ok.any()) else int(depth.argmax())
@@ -641,20 +644,13 @@ def support_depth(body: _Body, state: SceneState, band_m: float) -> float:
     its sole points within ``band_m`` of the floor (negative: outside, a lower bound of the
     distance; -inf with fewer than three such points). The planted feet change which points are
     in the band, so the lean's passes are compared by it."""
-    from scipy.spatial import ConvexHull, QhullError
-
     with torch.no_grad():
         verts = body.model(body.params, vertex_ids=body.subset).vertices[0].double() @ body.rot.double().T
         com = LP.centre_of_mass(verts, body.subset_volume.double(), body.subset_count.double())
         soles = verts[body.subset_foot >= 0]
         support = soles[soles[:, 1] - float(state.floor_y) <= band_m]
-        if len(support) < 3:
-            return -math.inf
-        try:
-            eq = torch.as_tensor(ConvexHull(support[:, [0, 2]].numpy()).equations)
-        except (QhullError, ValueError):
-            return -math.inf
-        return float(-(com[[0, 2]] @ eq[:, :2].T + eq[:, 2]).max())
+        depth = hull_depth(support[:, [0, 2]], com[None, [0, 2]]) if len(support) >= 3 else None
+        return -math.inf if depth is None else float(depth[0])
 
 
 def _clear_of_objects(state: SceneState, verts_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor,

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 #: an inferred object's ``source`` in a reconstruction (detected ones: "detection")
 INFERRED_SEAT = "inferred_seat"
@@ -81,10 +82,12 @@ def infer_seat(seat_points_world: np.ndarray, sole_points_world: np.ndarray, flo
     soles = np.asarray(sole_points_world, float).reshape(-1, 3)
     if not len(seat) or not len(soles):
         return None
-    low = soles[np.argsort(soles[:, 1])[:20]].mean(axis=0)
-    if low[1] > -1e-3:
+    from holoscene.fit_joint import floor_depth_factor  # the rescale Stage II starts with
+
+    if soles[np.argsort(soles[:, 1])[:20], 1].mean() > -1e-3:
         return None
-    factor = float(np.exp(np.clip(np.log(floor_y / low[1]), -config.max_rescale, config.max_rescale)))
+    factor = floor_depth_factor(torch.as_tensor(soles), floor_y, lowest=20, target_m=0.0)
+    factor = float(np.exp(np.clip(np.log(factor), -config.max_rescale, config.max_rescale)))
     seat = seat * factor
     centre_xz = seat[:, [0, 2]].mean(axis=0)
     if object_under(centre_xz, np.asarray(centres).reshape(-1, 3), np.asarray(sizes).reshape(-1, 3),
