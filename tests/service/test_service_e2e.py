@@ -118,6 +118,13 @@ def test_pipeline_validation_errors_name_the_field(server):
     files = {"detections": ("d.json", EXAMPLE.read_bytes())}
     r = httpx.post(server.url + API, files=files, data={"options": '{"bogus": 1}'})
     assert r.status_code == 422 and r.json()["error"]["field"] == "options.bogus"
+    r = httpx.post(server.url + API, files=files, data={"options": '{"camera_from_lines": "yes"}'})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "options.camera_from_lines"
+    scored = json.loads(EXAMPLE.read_text())
+    scored["people"][0]["scores"] = {"movenet": 2.0}
+    r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(scored))})
+    assert r.status_code == 422, r.text
+    assert r.json()["error"]["field"].endswith("people[0].scores.movenet")
     bad = json.loads(EXAMPLE.read_text())
     bad["people"][0]["keypoints"] = bad["people"][0]["keypoints"][:5]
     r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(bad))})
