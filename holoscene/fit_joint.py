@@ -60,6 +60,7 @@ from holoscene.losses import joint as LJ
 from holoscene.losses import physics as LP
 from holoscene.losses import scene as LS
 from holoscene.scene.boxes import place_points
+from holoscene.scene.parts import distance_to_parts
 from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 
 logger = logging.getLogger(__name__)
@@ -210,6 +211,25 @@ class JointFitConfig:
     #: 0: across the ray only. Off: at 3, training seeds 0-19 kept 75 % passing and the 2D error
     #: rose 3.86 -> 4.42 px (docs/experiments.md)
     lean_side_max_deg: float = 0.0
+    #: the lean may take the body this much deeper into an object than it was (metres); the
+    #: last step (``clear_iterations``) then slides the object out of the way
+    lean_object_allowance_m: float = 0.0
+    #: last of all, with the body final: slide the objects along the floor (centre x and z; sizes,
+    #: yaws, the floor and a sitter's seat fixed) out of the body and out of each other, their
+    #: boxes still reprojecting onto their detections (:func:`_make_room`), when a body vertex is
+    #: deeper than ``clear_trigger_m`` inside an object, an object's surface inside the body, or
+    #: one object's surface deeper than it inside another. Nothing moved the objects after the
+    #: body's last moves (the settle, the lean, the rescale onto the floor), and the check found
+    #: a leg 2-8 cm inside a desk, a bed or a sofa and two objects 3-5 cm into each other.
+    #: 0 iterations: off (the code before 2026-12-17)
+    clear_iterations: int = 60
+    clear_lr_m: float = 0.005       #: Adam, metres per step
+    clear_weight: float = 1e5       #: on the squared depths (m^2), against lambda1's pixels
+    clear_trigger_m: float = 0.003
+    clear_patience: int = 15        #: steps without a shallower deepest violation: stop
+    #: the objects' surface samples may lie this deep inside one another (the check's hulls
+    #: round a template's corners outward by a few millimetres)
+    clear_overlap_m: float = 0.0
 
     def weights(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in TERMS}
@@ -600,7 +620,7 @@ def lean_rotation(com_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tens
 
 
 def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m: float = 0.01,
-          max_rad: float = math.radians(15.0), side_max_rad: float = 0.0) -> float:
+          max_rad: float = math.radians(15.0), side_max_rad: float = 0.0, allowance_m: float = 0.0) -> float:
     """Turn the body about its feet (global orientation and translation, camera frame) around
     the floor axis across the camera ray: by :func:`lean_over_support` (the centre of mass over
     the pivot), or with ``margin_m`` by the smallest turn that puts it that far inside the
@@ -628,7 +648,7 @@ def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m:
                 axis = turn / angle if angle > 0.0 else axis
             else:
                 angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m, max_rad)
-            rotvec = axis * _clear_of_objects(state, verts, pivot, axis, angle)
+            rotvec = axis * _clear_of_objects(state, verts, pivot, axis, angle, allowance_m)
         rot = body.rot.double()
         turn = rot.T @ axis_angle_to_matrix(rotvec) @ rot  # the same turn in the camera frame
         pivot_cam = rot.T @ pivot
@@ -856,6 +876,96 @@ def _scene_contact_terms(state: SceneState, verts_world: torch.Tensor, body: _Bo
     return out
 
 
+def _room_terms(state: SceneState, verts: torch.Tensor | None, normals: torch.Tensor | None,
+                overlap_m: float) -> tuple[dict[str, torch.Tensor], float]:
+    """The violations :func:`_make_room` removes, as squared depths (m^2), and the deepest of them
+    (metres, detached): body vertices inside objects, object points inside the body (``verts``:
+    (V, 3) world-frame body vertices, ``normals`` theirs, or None) and object points more than
+    ``overlap_m`` inside other objects. With the templates' convex parts (every built-in one)
+    the distances are exact (:mod:`holoscene.scene.parts`); else the grids'."""
+    centre, size = state.box_centre(floor_gradient=False), state.size()
+    if state.parts is not None:
+        overlap, deepest_t = LS.parts_overlap(state.room_points, state.parts, centre, size, state.yaw, overlap_m)
+        deepest = float(deepest_t) - overlap_m
+    else:
+        overlap = LS.object_overlap(state.overlap_surface, state.grids, state.half_extent, centre, size, state.yaw,
+                                    overlap_m)
+        deepest = math.sqrt(float(overlap.detach()))  # from a sum of squares: at least the deepest point
+    terms = {"object_overlap": overlap}
+    if verts is not None and verts.shape[0]:
+        if state.parts is not None:
+            dist = distance_to_parts(verts, state.parts, centre, size, state.yaw)
+        else:
+            dist, _ = sdf_and_normal_to_boxes(verts, state.grids, state.half_extent, centre, size, state.yaw)
+        terms["body_in_object"] = LJ.penetration_from_sdf(dist)
+        surface = place_points(state.room_points, centre, size, state.yaw)
+        terms["object_in_body"] = LJ.object_in_body(surface, verts, normals)
+        deepest = max(deepest, float(-dist.detach().min()), math.sqrt(float(terms["object_in_body"].detach())))
+    return terms, deepest
+
+
+def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: JointFitConfig,
+               fixed: int | None) -> dict[str, float]:
+    """With the body final, slide the objects along the floor out of the body and out of each
+    other (Adam on the centres' x and z; sizes, yaws and the floor fixed; ``fixed``: an object
+    that does not move, a sitter's seat), while lambda1 keeps their boxes on their detections.
+
+    Runs only when a violation is deeper than ``clear_trigger_m``; returns {"steps", "before_mm",
+    "after_mm"} (the deepest violation before and after, see :func:`_room_terms`), {} when off.
+    """
+    if state.num_objects == 0 or not config.clear_iterations:
+        return {}
+    verts = normals = None
+    if body is not None:
+        with torch.no_grad():
+            full = body.model(body.params).vertices[0] @ body.rot.T
+            all_normals = vertex_normals(full, body.model.faces)
+            # only vertices an object can reach in the steps allowed (a step moves at most ~lr)
+            reach = config.clear_iterations * config.clear_lr_m + 0.05
+            if state.parts is not None:  # a lower bound of the distance: no reachable vertex is left out
+                d = distance_to_parts(full, state.parts, state.box_centre(), state.size(), state.yaw)
+            else:
+                d, _ = sdf_and_normal_to_boxes(full, state.grids, state.half_extent, state.box_centre(),
+                                               state.size(), state.yaw)
+            near = d.min(dim=0).values < reach
+            verts, normals = full[near], all_normals[near]
+    with torch.no_grad():
+        _, before = _room_terms(state, verts, normals, config.clear_overlap_m)
+    if before <= config.clear_trigger_m:
+        return {"steps": 0, "before_mm": round(1000 * before, 1), "after_mm": round(1000 * before, 1)}
+    movable = torch.ones(state.num_objects, 1)
+    if fixed is not None:
+        movable[fixed] = 0.0
+    state.on_floor = config.objects_on_floor
+    state.centre.requires_grad_(True)
+    opt = torch.optim.Adam([state.centre], lr=config.clear_lr_m)
+    best, since, steps = (before, state.centre.detach().clone()), 0, 0
+    for steps in range(1, config.clear_iterations + 1):
+        opt.zero_grad()
+        terms, deepest = _room_terms(state, verts, normals, config.clear_overlap_m)
+        if deepest < best[0]:
+            best, since = (deepest, state.centre.detach().clone()), 0
+        since += 1
+        # done, or stuck (a sitter in its seat, which does not move)
+        if deepest <= config.clear_trigger_m or since > config.clear_patience:
+            break
+        loss = config.reprojection * LS.box_reprojection(state.outline_cam(), state.boxes_2d, intr,
+                                                         config.reprojection_beta_px)
+        loss = loss + config.clear_weight * sum(terms.values())
+        loss.backward()
+        state.centre.grad[:, 1] = 0.0
+        state.centre.grad *= movable
+        opt.step()
+        if config.objects_on_floor:
+            state.stand_on_floor()
+    state.centre.requires_grad_(False)
+    with torch.no_grad():
+        state.centre.copy_(best[1])
+    logger.debug("stage II: objects moved out of the way in %d steps, deepest %.1f -> %.1f mm", steps,
+                 1000 * before, 1000 * best[0])
+    return {"steps": steps, "before_mm": round(1000 * before, 1), "after_mm": round(1000 * best[0], 1)}
+
+
 def _posed_world(body: _Body, params: BodyParams) -> torch.Tensor:
     """(len(ids), 3) world-frame vertices of the subset."""
     return body.model(params, vertex_ids=body.ids).vertices[0] @ body.rot.T
@@ -922,7 +1032,7 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         intr: intrinsics. body: (model, Stage I fit, its within-body objective) or None.
     """
     t0 = time.perf_counter()
-    b, rescale = None, 1.0
+    b, rescale, seat_object = None, 1.0, None
     if body is not None:
         model, fit, terms = body
         rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
@@ -978,7 +1088,7 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         for _ in range(config.lean_passes):
             budget = math.radians(max(config.lean_max_deg - lean_deg, 0.0))
             angle = _lean(b, state, config.lean_margin_m, config.support_band_m, budget,
-                          math.radians(config.lean_side_max_deg))
+                          math.radians(config.lean_side_max_deg), config.lean_object_allowance_m)
             lean_deg += math.degrees(angle)
             logger.debug("stage II: body leant %.1f deg over its feet, feet planted (objective %.3g)",
                          math.degrees(angle), _plant_feet(b, state, config))
@@ -990,9 +1100,12 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
     if b is not None and config.settle and b.support == "feet":
         settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=config.support_target_m,
                                      passes=2)
+    t = time.perf_counter()
+    room = _make_room(b, state, intr, config, seat_object if b is not None and b.support == "seat" else None)
+    scene_s += time.perf_counter() - t
     physics = {} if b is None or b.volume is None else _physics_summary(b, state, config)
     log = {"seconds": time.perf_counter() - t0, "body_seconds": body_s, "scene_seconds": scene_s,
            "body_evaluations": evaluations, "body_rescale": rescale, "settle_rescale": settle,
-           "lean_deg": round(lean_deg, 2), "support": None if b is None else b.support, "physics": physics,
+           "lean_deg": round(lean_deg, 2), "room": room, "support": None if b is None else b.support, "physics": physics,
            "body_steps_skipped": 0 if b is None else b.diverged}
     return (b.params if b is not None else None), log

@@ -28,6 +28,7 @@ from holoscene.camera import Intrinsics
 from holoscene.losses import scene as LS
 from holoscene.scene.boxes import box_corners_world, place_points, world_to_cam
 from holoscene.scene.init import SceneInit
+from holoscene.scene.parts import stack_parts
 from holoscene.scene.sdf import DEFAULT_RESOLUTION, load_or_build, stack_grids
 from holoscene.scene.templates import Template, stack_outlines, stack_surface_samples
 
@@ -85,6 +86,8 @@ class SceneState:
         prior_size: (O, 3) size priors. grids: (O, 4, R, R, R); half_extent: float.
         outline: (O, P, 3) each template's hull vertices (unit cube), for the box reprojection.
         surface: (O, N, 3) each template's surface samples (unit cube), for object-in-body.
+        parts: (O, Q, K, 4) the templates' convex parts (:func:`holoscene.scene.parts.stack_parts`)
+            or None (a template without); room_points: (O, M, 3) surface samples and corners.
         cells: (C, 3) unit-cube cell centres; cell_weight: (O, C) inside-own-mesh mask.
         boxes_2d: (O, 4) detected boxes (px).
         on_floor: the boxes stand on the floor (:meth:`box_centre`); set by each stage from its
@@ -115,11 +118,19 @@ class SceneState:
         if templates:
             grids = [load_or_build(t, resolution) for t in templates]
             self.grids, self.half_extent = stack_grids(grids)
+            self.parts = stack_parts(self.templates)
+            # where Stage II's last step looks for one object inside another (with the parts):
+            # the surface samples and the mesh's corners, padded by repeating the first
+            corners = [t.vertices for t in self.templates]
+            longest = max(len(c) for c in corners)
+            self.room_points = torch.cat([self.surface, torch.tensor(np.stack(
+                [np.concatenate([c, np.repeat(c[:1], longest - len(c), 0)]) for c in corners]), dtype=f32)], dim=1)
             self.cell_weight = torch.stack([_inside_mask(g.values, g.half_extent, self.cells) for g in grids])
         else:
             self.grids = torch.zeros(0, 4, resolution, resolution, resolution)
             self.half_extent = 0.75
             self.cell_weight = torch.zeros(0, self.cells.shape[0])
+            self.parts, self.room_points = None, self.surface
 
     @property
     def num_objects(self) -> int:

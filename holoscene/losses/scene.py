@@ -13,6 +13,7 @@ import torch.nn.functional as F
 
 from holoscene.camera import Intrinsics, project
 from holoscene.scene.boxes import place_points
+from holoscene.scene.parts import distance_to_parts
 from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 
 
@@ -135,6 +136,35 @@ def object_overlap(surface_unit: torch.Tensor, grids: torch.Tensor, half_extent:
                                           yaw[others])  # (J, N)
         total = total + (torch.relu(-dist - tolerance_m) ** 2).sum()
     return total
+
+
+def parts_overlap(points_unit: torch.Tensor, parts: torch.Tensor, centre: torch.Tensor, size: torch.Tensor,
+                  yaw: torch.Tensor, tolerance_m: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`object_overlap` with the exact distances of the templates' convex parts
+    (:func:`holoscene.scene.parts.distance_to_parts`) in place of the grids: the squared depth,
+    beyond ``tolerance_m``, of each object's points inside every other object.
+
+    Args:
+        points_unit: (O, N, 3) each object's points (unit cube): surface samples and corners.
+        parts: (O, Q, K, 4) the objects' half-spaces (:func:`holoscene.scene.parts.stack_parts`).
+        centre, size, yaw: (O, 3), (O, 3), (O,) the boxes (world frame, metres, radians).
+
+    Returns:
+        (scalar m^2, the deepest point's depth in metres, detached; 0 when nothing overlaps).
+    """
+    o = centre.shape[0]
+    total = centre.sum() * 0.0 + size.sum() * 0.0
+    deepest = torch.zeros(())
+    if o < 2:
+        return total, deepest
+    overlap = _overlapping_pairs(centre.detach(), size.detach(), yaw.detach())
+    pts = place_points(points_unit, centre, size, yaw)
+    for i in torch.nonzero(overlap.any(dim=1)).squeeze(1).tolist():
+        others = torch.nonzero(overlap[i]).squeeze(1)
+        dist = distance_to_parts(pts[i], parts[others], centre[others], size[others], yaw[others])  # (J, N)
+        total = total + (torch.relu(-dist - tolerance_m) ** 2).sum()
+        deepest = torch.maximum(deepest, -dist.detach().min())
+    return total, deepest
 
 
 def _overlapping_pairs(centre: torch.Tensor, size: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

@@ -48,6 +48,9 @@ class Template:
     category: str
     vertices: np.ndarray
     faces: np.ndarray
+    #: the convex parts whose union the mesh is, each as (K, 4) half-spaces ``n . x <= b`` (rows
+    #: n_x, n_y, n_z, b; unit n; unit-cube frame), or None (a user's mesh: not known)
+    parts: tuple[np.ndarray, ...] | None = None
 
     def to_trimesh(self) -> trimesh.Trimesh:
         return trimesh.Trimesh(self.vertices.copy(), self.faces.copy(), process=False)
@@ -123,104 +126,103 @@ def _legs(w: float, d: float, h: float, t: float, inset: float = 0.0) -> list[ma
 # the variants
 
 
-def _chair_plain() -> manifold3d.Manifold:
+def _chair_plain() -> list[manifold3d.Manifold]:
     w, d = 46.0, 48.0
     parts = _legs(w, d, 44, 4) + [_box(-w / 2, w / 2, 42, 46, -d / 2, d / 2)]
     parts.append(_box(-w / 2, w / 2, 46, 88, -d / 2, -d / 2 + 4))  # back at -z, seat faces +z
-    return _union(parts)
+    return parts
 
 
-def _chair_arms() -> manifold3d.Manifold:
+def _chair_arms() -> list[manifold3d.Manifold]:
     w, d = 58.0, 56.0
     parts = _legs(w, d, 40, 5) + [_box(-w / 2, w / 2, 38, 45, -d / 2, d / 2)]
     parts.append(_box(-w / 2, w / 2, 45, 90, -d / 2, -d / 2 + 7))
     for x in (-w / 2, w / 2 - 6):
         parts.append(_box(x, x + 6, 45, 64, -d / 2, d / 2))
-    return _union(parts)
+    return parts
 
 
-def _table_4leg() -> manifold3d.Manifold:
+def _table_4leg() -> list[manifold3d.Manifold]:
     w, d = 140.0, 86.0
-    return _union(_legs(w, d, 71, 6, inset=3) + [_box(-w / 2, w / 2, 71, 75, -d / 2, d / 2)])
+    return _legs(w, d, 71, 6, inset=3) + [_box(-w / 2, w / 2, 71, 75, -d / 2, d / 2)]
 
 
-def _table_pedestal() -> manifold3d.Manifold:
+def _table_pedestal() -> list[manifold3d.Manifold]:
     w, d = 110.0, 90.0
-    return _union([_box(-30, 30, 0, 4, -30, 30), _cyl_y(0, 0, 3, 72, 7),
-                   _box(-w / 2, w / 2, 71, 75, -d / 2, d / 2)])
+    return [_box(-30, 30, 0, 4, -30, 30), _cyl_y(0, 0, 3, 72, 7), _box(-w / 2, w / 2, 71, 75, -d / 2, d / 2)]
 
 
-def _desk_panel() -> manifold3d.Manifold:
+def _desk_panel() -> list[manifold3d.Manifold]:
     w, d = 140.0, 70.0
     parts = [_box(-w / 2, w / 2, 72, 76, -d / 2, d / 2)]
     parts += [_box(x, x + 4, 0, 72, -d / 2, d / 2) for x in (-w / 2, w / 2 - 4)]
     parts.append(_box(-w / 2, w / 2, 30, 72, -d / 2, -d / 2 + 2))  # modesty panel at the back
-    return _union(parts)
+    return parts
 
 
-def _desk_drawers() -> manifold3d.Manifold:
+def _desk_drawers() -> list[manifold3d.Manifold]:
     w, d = 140.0, 70.0
     parts = [_box(-w / 2, w / 2, 72, 76, -d / 2, d / 2), _box(w / 2 - 45, w / 2, 0, 72, -d / 2, d / 2)]
     parts.append(_box(-w / 2, -w / 2 + 4, 0, 72, -d / 2, d / 2))
-    return _union(parts)
+    return parts
 
 
-def _sofa(seats: int) -> manifold3d.Manifold:
+def _sofa(seats: int) -> list[manifold3d.Manifold]:
     w, d, arm = 60.0 * seats + 40, 90.0, 20.0
     parts = [_box(-w / 2, w / 2, 8, 42, -d / 2, d / 2),  # base and seat cushions
              _box(-w / 2, w / 2, 42, 85, -d / 2, -d / 2 + 22)]  # back at -z
     parts += [_box(x, x + arm, 42, 64, -d / 2, d / 2) for x in (-w / 2, w / 2 - arm)]
     parts += [_box(x, x + 6, 0, 9, z, z + 6) for x in (-w / 2 + 4, w / 2 - 10) for z in (-d / 2 + 4, d / 2 - 10)]
-    return _union(parts)
+    return parts
 
 
-def _bed(footboard: bool) -> manifold3d.Manifold:
+def _bed(footboard: bool) -> list[manifold3d.Manifold]:
     w, d = 160.0, 205.0
     parts = [_box(-w / 2, w / 2, 10, 32, -d / 2, d / 2), _box(-w / 2 + 2, w / 2 - 2, 32, 55, -d / 2 + 6, d / 2 - 2)]
     parts.append(_box(-w / 2, w / 2, 0, 100, -d / 2, -d / 2 + 6))  # headboard at -z
     parts += _legs(w, d, 10, 6)
     if footboard:
         parts.append(_box(-w / 2, w / 2, 0, 60, d / 2 - 5, d / 2))
-    return _union(parts)
+    return parts
 
 
-def _cabinet(legs: bool) -> manifold3d.Manifold:
+def _cabinet(legs: bool) -> list[manifold3d.Manifold]:
     w, h, d = 100.0, 120.0, 45.0
     base = 15.0 if legs else 6.0
     parts = [_box(-w / 2, w / 2, base, h, -d / 2, d / 2)]
     parts += _legs(w, d, base, 5, inset=2) if legs else [_box(-w / 2 + 3, w / 2 - 3, 0, base, -d / 2 + 3, d / 2 - 3)]
-    return _union(parts)
+    return parts
 
 
-def _night_stand(legs: bool) -> manifold3d.Manifold:
+def _night_stand(legs: bool) -> list[manifold3d.Manifold]:
     w, h, d = 50.0, 60.0, 40.0
     base = 14.0 if legs else 0.0
     parts = [_box(-w / 2, w / 2, base, h, -d / 2, d / 2)]
     if legs:
         parts += _legs(w, d, base + 1, 4)
-    return _union(parts)
+    return parts
 
 
-def _bookshelf(doors: bool) -> manifold3d.Manifold:
+def _bookshelf(doors: bool) -> list[manifold3d.Manifold]:
     w, h, d, t = 90.0, 180.0, 35.0, 2.5
     parts = [_box(x, x + t, 0, h, -d / 2, d / 2) for x in (-w / 2, w / 2 - t)]
     parts.append(_box(-w / 2, w / 2, 0, h, -d / 2, -d / 2 + 1.5))  # back panel
     parts += [_box(-w / 2, w / 2, y, y + t, -d / 2, d / 2) for y in (0.0, 45.0, 90.0, 135.0, h - t)]
     if doors:
         parts.append(_box(-w / 2, w / 2, 0, 80, -d / 2, d / 2))
-    return _union(parts)
+    return parts
 
 
-def _toilet() -> manifold3d.Manifold:
-    return _union([_box(-13, 13, 0, 30, -5, 25), _cyl_y(0, 20, 28, 40, 19, 32),
-                   _box(-20, 20, 30, 78, -30, -10)])
+def _toilet() -> list[manifold3d.Manifold]:
+    return [_box(-13, 13, 0, 30, -5, 25), _cyl_y(0, 20, 28, 40, 19, 32), _box(-20, 20, 30, 78, -30, -10)]
 
 
-def _plain_box() -> manifold3d.Manifold:
-    return _box(-0.5, 0.5, -0.5, 0.5, -0.5, 0.5)
+def _plain_box() -> list[manifold3d.Manifold]:
+    return [_box(-0.5, 0.5, -0.5, 0.5, -0.5, 0.5)]
 
 
-BUILDERS: dict[str, dict[str, Callable[[], manifold3d.Manifold]]] = {
+#: each variant's convex parts (their union is the template)
+BUILDERS: dict[str, dict[str, Callable[[], list[manifold3d.Manifold]]]] = {
     "bed": {"plain": lambda: _bed(False), "footboard": lambda: _bed(True)},
     "chair": {"plain": _chair_plain, "arms": _chair_arms},
     "sofa": {"2seat": lambda: _sofa(2), "3seat": lambda: _sofa(3)},
@@ -243,10 +245,23 @@ def normalise_to_unit_cube(vertices: np.ndarray) -> np.ndarray:
     return (vertices - (lo + hi) / 2) / extent
 
 
-def _from_manifold(name: str, category: str, solid: manifold3d.Manifold) -> Template:
-    mesh = solid.to_mesh()
-    verts = normalise_to_unit_cube(np.asarray(mesh.vert_properties[:, :3], dtype=np.float64))
-    return Template(name, category, verts, np.asarray(mesh.tri_verts, dtype=np.int64))
+def half_spaces(points: np.ndarray, decimals: int = 9) -> np.ndarray:
+    """(K, 4) the distinct facet planes ``n . x <= b`` (unit n) of the convex hull of (N, 3) points."""
+    hull = trimesh.Trimesh(points, process=False).convex_hull
+    normals = np.asarray(hull.face_normals, dtype=np.float64)
+    offsets = np.einsum("ij,ij->i", normals, hull.vertices[hull.faces[:, 0]])
+    planes = np.concatenate([normals, offsets[:, None]], axis=1)
+    return np.unique(planes.round(decimals), axis=0)
+
+
+def _from_parts(name: str, category: str, parts: list[manifold3d.Manifold]) -> Template:
+    mesh = _union(parts).to_mesh()
+    raw = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
+    lo, hi = raw.min(axis=0), raw.max(axis=0)
+    unit = [(np.asarray(p.to_mesh().vert_properties[:, :3], dtype=np.float64) - (lo + hi) / 2) / (hi - lo)
+            for p in parts]
+    return Template(name, category, normalise_to_unit_cube(raw), np.asarray(mesh.tri_verts, dtype=np.int64),
+                    tuple(half_spaces(u) for u in unit))
 
 
 @cache
@@ -254,7 +269,7 @@ def builtin_templates(category: str) -> tuple[Template, ...]:
     """The built-in variants of a canonical category, in a fixed order (the first is the default)."""
     if category not in BUILDERS:
         raise InputError("category", f"no templates for {category!r}; known: {sorted(BUILDERS)}")
-    return tuple(_from_manifold(f"{category}/{v}", category, build()) for v, build in BUILDERS[category].items())
+    return tuple(_from_parts(f"{category}/{v}", category, build()) for v, build in BUILDERS[category].items())
 
 
 def all_builtin_templates() -> tuple[Template, ...]:
