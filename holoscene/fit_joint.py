@@ -226,7 +226,7 @@ class JointFitConfig:
     clear_lr_m: float = 0.005       #: Adam, metres per step
     clear_weight: float = 1e5       #: on the squared depths (m^2), against lambda1's pixels
     clear_trigger_m: float = 0.003
-    clear_patience: int = 15        #: steps without a shallower deepest violation: stop
+    clear_patience: int = 30        #: steps without a shallower deepest violation: stop
     #: the objects' surface samples may lie this deep inside one another (the check's hulls
     #: round a template's corners outward by a few millimetres)
     clear_overlap_m: float = 0.0
@@ -877,12 +877,13 @@ def _scene_contact_terms(state: SceneState, verts_world: torch.Tensor, body: _Bo
 
 
 def _room_terms(state: SceneState, verts: torch.Tensor | None, normals: torch.Tensor | None,
-                overlap_m: float) -> tuple[dict[str, torch.Tensor], float]:
+                overlap_m: float, fixed: int | None = None) -> tuple[dict[str, torch.Tensor], float]:
     """The violations :func:`_make_room` removes, as squared depths (m^2), and the deepest of them
     (metres, detached): body vertices inside objects, object points inside the body (``verts``:
-    (V, 3) world-frame body vertices, ``normals`` theirs, or None) and object points more than
-    ``overlap_m`` inside other objects. With the templates' convex parts (every built-in one)
-    the distances are exact (:mod:`holoscene.scene.parts`); else the grids'."""
+    (V, 3) world-frame body vertices, ``normals`` theirs, or None; not with the object ``fixed``,
+    which does not move) and object points more than ``overlap_m`` inside other objects. With
+    the templates' convex parts (every built-in one) the distances are exact
+    (:mod:`holoscene.scene.parts`); else the grids'."""
     centre, size = state.box_centre(floor_gradient=False), state.size()
     if state.parts is not None:
         overlap, deepest_t = LS.parts_overlap(state.room_points, state.parts, centre, size, state.yaw, overlap_m)
@@ -892,13 +893,15 @@ def _room_terms(state: SceneState, verts: torch.Tensor | None, normals: torch.Te
                                     overlap_m)
         deepest = math.sqrt(float(overlap.detach()))  # from a sum of squares: at least the deepest point
     terms = {"object_overlap": overlap}
-    if verts is not None and verts.shape[0]:
+    keep = [k for k in range(state.num_objects) if k != fixed]
+    if verts is not None and verts.shape[0] and keep:
+        centre, size, yaw = centre[keep], size[keep], state.yaw[keep]
         if state.parts is not None:
-            dist = distance_to_parts(verts, state.parts, centre, size, state.yaw)
+            dist = distance_to_parts(verts, state.parts[keep], centre, size, yaw)
         else:
-            dist, _ = sdf_and_normal_to_boxes(verts, state.grids, state.half_extent, centre, size, state.yaw)
+            dist, _ = sdf_and_normal_to_boxes(verts, state.grids[keep], state.half_extent, centre, size, yaw)
         terms["body_in_object"] = LJ.penetration_from_sdf(dist)
-        surface = place_points(state.room_points, centre, size, state.yaw)
+        surface = place_points(state.room_points[keep], centre, size, yaw)
         terms["object_in_body"] = LJ.object_in_body(surface, verts, normals)
         deepest = max(deepest, float(-dist.detach().min()), math.sqrt(float(terms["object_in_body"].detach())))
     return terms, deepest
@@ -930,7 +933,7 @@ def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: 
             near = d.min(dim=0).values < reach
             verts, normals = full[near], all_normals[near]
     with torch.no_grad():
-        _, before = _room_terms(state, verts, normals, config.clear_overlap_m)
+        _, before = _room_terms(state, verts, normals, config.clear_overlap_m, fixed)
     if before <= config.clear_trigger_m:
         return {"steps": 0, "before_mm": round(1000 * before, 1), "after_mm": round(1000 * before, 1)}
     movable = torch.ones(state.num_objects, 1)
@@ -942,7 +945,7 @@ def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: 
     best, since, steps = (before, state.centre.detach().clone()), 0, 0
     for steps in range(1, config.clear_iterations + 1):
         opt.zero_grad()
-        terms, deepest = _room_terms(state, verts, normals, config.clear_overlap_m)
+        terms, deepest = _room_terms(state, verts, normals, config.clear_overlap_m, fixed)
         if deepest < best[0]:
             best, since = (deepest, state.centre.detach().clone()), 0
         since += 1

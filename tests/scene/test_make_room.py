@@ -67,3 +67,24 @@ def test_objects_apart_or_the_step_off_are_not_moved():
     off = _state(-0.012)
     _, log = fit_joint(off, INTR, None, replace(JointFitConfig(), outer_iterations=0, clear_iterations=0))
     assert log["room"] == {} and _exact_overlap(off) > 0.01
+
+
+def test_a_fixed_object_a_body_is_in_does_not_count_as_a_violation():
+    """A sitter's seat does not move in the last step, so a body inside it is no violation the
+    step can remove (it stopped after 60 futile steps on training seed 7); inside the other
+    object it is, at its exact depth."""
+    from holoscene.fit_joint import _room_terms
+
+    state = _state(0.05)
+    state.on_floor = True
+    top = float(state.centre[0, 1] + SIZES[0, 1] / 2)
+    # a 10 cm cube "body" whose bottom is 1.5 cm inside the desk's 4 cm top
+    cube = trimesh.creation.box((0.1, 0.1, 0.1))
+    verts = torch.tensor(cube.vertices + [0.3, top + 0.05 - 0.015, -3.5], dtype=torch.float32)
+    normals = torch.tensor(cube.vertex_normals, dtype=torch.float32)
+    terms, deepest = _room_terms(state, verts, normals, 0.0)
+    assert abs(float(terms["body_in_object"]) - 4 * 0.015**2) < 1e-6  # its 4 bottom corners
+    assert deepest >= 0.015 - 1e-4
+    terms, deepest = _room_terms(state, verts, normals, 0.0, fixed=0)
+    assert "body_in_object" not in terms or float(terms["body_in_object"]) == 0.0
+    assert deepest <= 0.0
