@@ -104,6 +104,7 @@ class SceneState:
         self.pitch = torch.tensor(init.pitch, dtype=f32)
         self.roll = torch.tensor(init.roll, dtype=f32)
         self.floor_y = torch.tensor(init.floor_y, dtype=f32)
+        self.camera_cov = init.camera_cov  # the initialiser's, kept for the result (not updated)
         self.on_floor = False
         self.layout_centre = torch.tensor(init.layout_centre, dtype=f32)
         self.layout_size = torch.tensor(init.layout_size, dtype=f32)

@@ -17,6 +17,7 @@ Frames: world +y up with the camera at the origin (:mod:`holoscene.camera`).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -118,6 +119,9 @@ class Reconstruction:
     #: the spreads (radians) of the tilt prior pitch and roll were fitted with (a measured or
     #: a lines tilt); None when the scene alone set them
     tilt_sigma: tuple[float, float] | None = None
+    #: (3, 3) covariance of (pitch, roll, log camera height) from the initialiser's joint floor
+    #: solve (:attr:`holoscene.scene.init.SceneInit.camera_cov`), or None
+    camera_cov: np.ndarray | None = None
 
 
 def _snapshot(state: SceneState) -> SceneSnapshot:
@@ -276,7 +280,24 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           tuple(detections.people[f.index].keypoints for f in fits), stage2_log,
                           camera_source(detections), detections.intrinsics_source,
                           tuple(_detector(detections.people[f.index]) for f in fits), tuple(sources),
-                          _tilt_sigma(detections))
+                          _tilt_sigma(detections), state.camera_cov)
+
+
+def camera_sigmas(rec: Reconstruction) -> tuple[float | None, float | None, float | None]:
+    """The spreads of the camera's pitch and roll (radians) and of its height above the floor
+    (metres) that the evidence supports: from the joint floor solve's covariance (the Laplace
+    approximation with the boxes marginalised out,
+    :func:`holoscene.scene.floor_solve.camera_covariance`: the boxes, the body's up direction and
+    feet, and the tilt prior when one is given), which Stage I and II do not update. Without it
+    (no object, or the solve off): the given tilt's spreads and no height spread; None where
+    nothing estimates one."""
+    cov = rec.camera_cov
+    if cov is not None:
+        height = -float(rec.scene_init.floor_y)
+        return math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1]), height * math.sqrt(cov[2, 2])
+    if rec.tilt_sigma is not None:
+        return rec.tilt_sigma[0], rec.tilt_sigma[1], None
+    return None, None, None
 
 
 def _tilt_sigma(detections: Detections) -> tuple[float, float] | None:
@@ -332,17 +353,19 @@ def result_json(rec: Reconstruction) -> dict:
     ``center_world``, ``size`` (full extents x, y = up, z), ``yaw`` (radians about world up),
     ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians), ``source``
     of pitch/roll ("tilt", "lines" or "scene", :func:`camera_source`), ``pitch_sigma`` and
-    ``roll_sigma`` (radians: the spread of the tilt prior they were fitted with, an upper bound of
-    their error's spread; null when the scene alone set them: no uncertainty is estimated then)
-    and ``intrinsics_source`` ("given", "lines" or "default").
+    ``roll_sigma`` (radians: what the evidence supports, :func:`camera_sigmas`) and
+    ``intrinsics_source`` ("given", "lines" or "default").
     ``floor``: ``normal`` (unit, pointing up, camera frame) and ``offset`` (metres) with
-    normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height. ``stage2``:
+    normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height and
+    ``height_sigma`` its spread (metres: the camera's height above it; null when not estimated).
+    ``stage2``:
     the joint fit's counters (``body_steps_skipped``: diverged body steps, kept at the last body;
     ``lean_deg``: how far the body was leant about its feet after the settle). ``people[k]``:
     :func:`_person_json`, with ``detector`` ``{"sources", "scores"}`` when the detections say
     which detectors found the person (the built-in ones do), else null.
     """
     snap, intr = rec.scene, rec.intrinsics
+    sigmas = camera_sigmas(rec)
     rot = world_from_cam(snap.pitch, snap.roll).numpy()
     corners = _cam_corners(snap)
     objects = []
@@ -362,10 +385,10 @@ def result_json(rec: Reconstruction) -> dict:
                    "world_from_camera": rot.tolist()},
         "camera": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width,
                    "height": intr.height, "pitch": snap.pitch, "roll": snap.roll, "source": rec.camera_source,
-                   "pitch_sigma": None if rec.tilt_sigma is None else rec.tilt_sigma[0],
-                   "roll_sigma": None if rec.tilt_sigma is None else rec.tilt_sigma[1],
+                   "pitch_sigma": sigmas[0], "roll_sigma": sigmas[1],
                    "intrinsics_source": rec.intrinsics_source},
-        "floor": {"normal": normal.tolist(), "offset": offset, "floor_y": snap.floor_y},
+        "floor": {"normal": normal.tolist(), "offset": offset, "floor_y": snap.floor_y,
+                  "height_sigma": sigmas[2]},
         "layout": {"center_world": snap.layout_centre.tolist(), "size": snap.layout_size.tolist(), "yaw": 0.0},
         "objects": objects,
         "people": people,

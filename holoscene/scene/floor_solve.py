@@ -24,6 +24,7 @@ Frames: world (+y up, camera at the origin) as in :mod:`holoscene.camera`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +74,28 @@ class FloorSolution:
     pitch: float
     roll: float
     floor_y: float
+    #: (3, 3) covariance of (pitch, roll, log camera height) that the evidence supports (the
+    #: Laplace approximation at the solution, every box marginalised out; radians, log metres),
+    #: or None (camera fixed, or the Hessian not positive definite there)
+    camera_cov: np.ndarray | None = None
+
+
+def camera_covariance(objective: Callable[[torch.Tensor], torch.Tensor], solution: torch.Tensor,
+                      camera: slice) -> np.ndarray | None:
+    """The covariance of the ``camera`` entries of a least-squares solution: the objective is a
+    sum of squared (robust) residuals in noise units, ``2 x`` the negative log-likelihood, so
+    the Laplace approximation is ``cov = 2 H^-1`` (H its Hessian at ``solution``, (P,)); the
+    other entries are marginalised out by taking the block of the inverse. None when H is not
+    positive definite (a parameter at a bound or not determined)."""
+    hess = torch.autograd.functional.hessian(objective, solution.detach().clone())
+    hess = 0.5 * (hess + hess.T)
+    try:
+        chol = torch.linalg.cholesky(hess)
+    except RuntimeError:
+        return None
+    cov = 2.0 * torch.cholesky_inverse(chol)
+    block = cov[camera, camera].numpy().copy()
+    return block if np.all(np.isfinite(block)) else None
 
 
 def _soft_l1(r: torch.Tensor) -> torch.Tensor:
@@ -132,16 +155,19 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
     def floor_of(c: torch.Tensor) -> torch.Tensor:
         return -c[2].clamp(lo, hi).exp()
 
-    def centres(c: torch.Tensor) -> torch.Tensor:
-        size = log_size.exp()
-        return torch.stack([x, floor_of(c) + size[:, 1] / 2, z], 1)
+    def centres(c: torch.Tensor, xv: torch.Tensor | None = None, zv: torch.Tensor | None = None,
+                ls: torch.Tensor | None = None) -> torch.Tensor:
+        size = (log_size if ls is None else ls).exp()
+        return torch.stack([x if xv is None else xv, floor_of(c) + size[:, 1] / 2, z if zv is None else zv], 1)
 
-    def row_costs(c: torch.Tensor) -> torch.Tensor:
+    def row_costs(c: torch.Tensor, xv: torch.Tensor | None = None, zv: torch.Tensor | None = None,
+                  ls: torch.Tensor | None = None) -> torch.Tensor:
         if n == 0:
             return torch.zeros(0, dtype=f64)
-        corners = world_to_cam(place_points(pts, centres(c), log_size.exp(), yaw_t), c[0], c[1])
+        ls = log_size if ls is None else ls
+        corners = world_to_cam(place_points(pts, centres(c, xv, zv, ls), ls.exp(), yaw_t), c[0], c[1])
         r_box = (projected_boxes(corners, intr) - boxes) / (config.box_sigma * side)
-        r_size = (log_size - log_prior) / config.size_sigma
+        r_size = (ls - log_prior) / config.size_sigma
         return _soft_l1(r_box).sum(1) + _cauchy(r_size).sum(1)
 
     def camera_cost(c: torch.Tensor) -> torch.Tensor:
@@ -170,7 +196,16 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
 
     if leaves and (n or optimise_camera):
         opt.step(closure)
+    cov = None
+    if optimise_camera and lo < float(cam[2].detach()) < hi:
+
+        def total(v: torch.Tensor) -> torch.Tensor:
+            ls = v[2 * n:5 * n].reshape(n, 3)
+            return row_costs(v[5 * n:], v[:n], v[n:2 * n], ls).sum() + camera_cost(v[5 * n:])
+
+        flat = torch.cat([x.detach(), z.detach(), log_size.detach().reshape(-1), cam.detach()])
+        cov = camera_covariance(total, flat, slice(5 * n, 5 * n + 3))
     with torch.no_grad():
         cost = row_costs(cam)
         return FloorSolution(centres(cam).numpy().copy(), log_size.exp().numpy().copy(), cost.numpy().copy(),
-                             float(cam[0]), float(cam[1]), float(floor_of(cam)))
+                             float(cam[0]), float(cam[1]), float(floor_of(cam)), cov)

@@ -95,6 +95,9 @@ class SceneInit:
     floor_y: float
     layout_centre: np.ndarray
     layout_size: np.ndarray
+    #: (3, 3) covariance of (pitch, roll, log camera height) from the joint floor solve
+    #: (:attr:`holoscene.scene.floor_solve.FloorSolution.camera_cov`), or None
+    camera_cov: np.ndarray | None = None
 
 
 def solve_candidates(boxes_2d: np.ndarray, sizes: np.ndarray, yaws: np.ndarray, intr: Intrinsics, pitch: float,
@@ -335,7 +338,8 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
     (:func:`holoscene.scene.overlap.pick_yaws`); else each object's best on its own.
 
     Returns:
-        centre (O, 3), size (O, 3), yaw (O,), pitch, roll, floor_y.
+        centre (O, 3), size (O, 3), yaw (O,), pitch, roll, floor_y, and the camera's covariance
+        from the last joint solve (or None).
     """
     o, k = len(boxes_2d), config.yaw_candidates
     yaws = -math.pi / 2 + math.pi * np.arange(k) / k
@@ -378,7 +382,7 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
             if not _finite_solution(sol):
                 raise FitError("scene init: the boxes on the floor diverged (non-finite box or camera)")
         pitch, roll, floor_y = sol.pitch, sol.roll, sol.floor_y
-    return sol.centre, sol.size, yaw, pitch, roll, floor_y
+    return sol.centre, sol.size, yaw, pitch, roll, floor_y, sol.camera_cov
 
 
 def _finite_solution(sol) -> bool:
@@ -457,10 +461,11 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                 if body_root_up_cam is not None:
                     rp, _ = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
                     cam_priors.append(CameraPrior(rp, br, config.seated_pitch_sigma, None))
-        centre, sizes, yaw, pitch, roll, floor_y = _boxes_on_floor(
+        centre, sizes, yaw, pitch, roll, floor_y, camera_cov = _boxes_on_floor(
             boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config,
             solids)
     else:
+        camera_cov = None
         centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config, outline)
         if body_keypoints_cam is not None and config.seat_yaw_from_body:
             centre, yaw = seat_from_body(centre, yaw, boxes_2d, sizes, intr, pitch, roll, floor_y,
@@ -471,4 +476,4 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
         everything.append(np.asarray(body_vertices_cam) @ world_from_cam(pitch, roll).numpy().T)
     lay_c, lay_s = layout_around(np.concatenate(everything), floor_y, config)
     logger.debug("scene init: pitch %.3f roll %.3f floor_y %.3f", pitch, roll, floor_y)
-    return SceneInit(centre, sizes.copy(), yaw, pitch, roll, floor_y, lay_c, lay_s)
+    return SceneInit(centre, sizes.copy(), yaw, pitch, roll, floor_y, lay_c, lay_s, camera_cov)

@@ -45,9 +45,15 @@ def test_camera_source_in_result_json(model):
     cam = results["lines"]["camera"]
     assert abs(cam["pitch"] - 0.10) < math.radians(0.5) and abs(cam["roll"] + 0.05) < math.radians(0.5)
     assert abs(results["scene"]["camera"]["pitch"] - 0.10) > math.radians(5.0)
-    # the spreads the camera was fitted with: the lines' own, none from the scene alone
-    assert (cam["pitch_sigma"], cam["roll_sigma"]) == (0.002, 0.001)
-    assert results["scene"]["camera"]["pitch_sigma"] is None and results["scene"]["camera"]["roll_sigma"] is None
+    # what the evidence supports: with the lines' tight tilt about its spreads (the boxes add
+    # a little; the robust loss's curvature off its centre takes a little), from the scene alone
+    # degrees, and the camera height's spread in centimetres
+    assert 0.8 * 0.002 < cam["pitch_sigma"] <= 1.01 * 0.002 and 0.8 * 0.001 < cam["roll_sigma"] <= 1.01 * 0.001
+    scene_cam, scene_floor = results["scene"]["camera"], results["scene"]["floor"]
+    assert math.radians(0.5) < scene_cam["pitch_sigma"] < math.radians(10.0)
+    assert math.radians(0.2) < scene_cam["roll_sigma"] < math.radians(5.0)
+    assert 0.02 < scene_floor["height_sigma"] < 0.6
+    assert results["lines"]["floor"]["height_sigma"] < scene_floor["height_sigma"]  # the tilt pins the height too
     measured = parse_detections(_objects_only(camera_tilt={"pitch": 0.1, "roll": 0.0}))
     assert camera_source(measured) == "tilt" and measured.camera_tilt.roll_sigma is None
     default = parse_detections({k: v for k, v in _objects_only().items() if k != "camera"})

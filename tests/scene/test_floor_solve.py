@@ -95,3 +95,26 @@ def test_root_up_of_an_upright_body_is_the_world_up(anny_body):
         up = root_up(model, params)
         p, r = pitch_roll_from_up(up)
         assert abs(p - PITCH) < math.radians(1.0) and abs(r - ROLL) < math.radians(1.0)
+
+
+def test_camera_covariance_is_the_least_squares_covariance_of_a_linear_model():
+    """The slow reference: for y = a t + b + c t^2 with noise sigma, the objective
+    sum((residual / sigma)^2) has the covariance sigma^2 (X^T X)^-1 (X the design matrix); the
+    block of two of its parameters, the third marginalised out, is that matrix's block."""
+    import torch
+
+    from holoscene.scene.floor_solve import camera_covariance
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(-1.0, 2.0, 25)
+    design = np.stack([t, np.ones_like(t), t * t], axis=1)
+    sigma = 0.3
+    y = design @ np.array([0.7, -0.2, 0.1]) + sigma * rng.standard_normal(len(t))
+    fit = np.linalg.lstsq(design, y, rcond=None)[0]
+    xt, yt = torch.tensor(design), torch.tensor(y)
+    objective = lambda p: (((yt - xt @ p) / sigma) ** 2).sum()
+    cov = camera_covariance(objective, torch.tensor(fit), slice(0, 2))
+    expected = sigma**2 * np.linalg.inv(design.T @ design)[:2, :2]
+    np.testing.assert_allclose(cov, expected, rtol=1e-9)
+    # a parameter the objective does not see: no covariance
+    assert camera_covariance(lambda p: objective(p[:3]), torch.tensor([*fit, 0.0]), slice(0, 2)) is None
