@@ -949,7 +949,7 @@ def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: 
         if deepest < best[0]:
             best, since = (deepest, state.centre.detach().clone()), 0
         since += 1
-        # done, or stuck (a sitter in its seat, which does not move)
+        # done, or stuck (Adam circling a violation it cannot remove)
         if deepest <= config.clear_trigger_m or since > config.clear_patience:
             break
         loss = config.reprojection * LS.box_reprojection(state.outline_cam(), state.boxes_2d, intr,
