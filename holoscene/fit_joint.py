@@ -215,8 +215,8 @@ class JointFitConfig:
     #: last step (``clear_iterations``) then slides the object out of the way
     lean_object_allowance_m: float = 0.0
     #: last of all, with the body final: slide the objects along the floor (centre x and z; sizes,
-    #: yaws, the floor and a sitter's seat fixed) out of the body and out of each other, their
-    #: boxes still reprojecting onto their detections (:func:`_make_room`), when a body vertex is
+    #: yaws and the floor fixed; a sitter may rest in its seat) out of the body and out of each
+    #: other, their boxes still reprojecting onto their detections (:func:`_make_room`), when a body vertex is
     #: deeper than ``clear_trigger_m`` inside an object, an object's surface inside the body, or
     #: one object's surface deeper than it inside another. Nothing moved the objects after the
     #: body's last moves (the settle, the lean, the rescale onto the floor), and the check found
@@ -877,12 +877,14 @@ def _scene_contact_terms(state: SceneState, verts_world: torch.Tensor, body: _Bo
 
 
 def _room_terms(state: SceneState, verts: torch.Tensor | None, normals: torch.Tensor | None,
-                overlap_m: float, fixed: int | None = None) -> tuple[dict[str, torch.Tensor], float]:
+                overlap_m: float, seat: tuple[int, torch.Tensor] | None = None) -> tuple[dict[str, torch.Tensor], float]:
     """The violations :func:`_make_room` removes, as squared depths (m^2), and the deepest of them
     (metres, detached): body vertices inside objects, object points inside the body (``verts``:
-    (V, 3) world-frame body vertices, ``normals`` theirs, or None; not with the object ``fixed``,
-    which does not move) and object points more than ``overlap_m`` inside other objects. With
-    the templates' convex parts (every built-in one) the distances are exact
+    (V, 3) world-frame body vertices, ``normals`` theirs, or None) and object points more than
+    ``overlap_m`` inside other objects. ``seat``: (the object a sitter sits on, (V,) bool: the
+    vertices that sit on it): those vertices inside it, and its points inside the body, do not
+    count (a sitter rests on its seat; its shins in the seat's front edge do). With the
+    templates' convex parts (every built-in one) the distances are exact
     (:mod:`holoscene.scene.parts`); else the grids'."""
     centre, size = state.box_centre(floor_gradient=False), state.size()
     if state.parts is not None:
@@ -893,32 +895,38 @@ def _room_terms(state: SceneState, verts: torch.Tensor | None, normals: torch.Te
                                     overlap_m)
         deepest = math.sqrt(float(overlap.detach()))  # from a sum of squares: at least the deepest point
     terms = {"object_overlap": overlap}
-    keep = [k for k in range(state.num_objects) if k != fixed]
-    if verts is not None and verts.shape[0] and keep:
-        centre, size, yaw = centre[keep], size[keep], state.yaw[keep]
+    if verts is not None and verts.shape[0]:
         if state.parts is not None:
-            dist = distance_to_parts(verts, state.parts[keep], centre, size, yaw)
+            dist = distance_to_parts(verts, state.parts, centre, size, state.yaw)
         else:
-            dist, _ = sdf_and_normal_to_boxes(verts, state.grids[keep], state.half_extent, centre, size, yaw)
+            dist, _ = sdf_and_normal_to_boxes(verts, state.grids, state.half_extent, centre, size, state.yaw)
+        others = list(range(state.num_objects))
+        if seat is not None:
+            k, on_seat = seat
+            resting = torch.zeros_like(dist, dtype=torch.bool)
+            resting[k] = on_seat
+            dist = torch.where(resting, torch.ones_like(dist), dist)
+            others.remove(k)
         terms["body_in_object"] = LJ.penetration_from_sdf(dist)
-        surface = place_points(state.room_points[keep], centre, size, yaw)
+        surface = place_points(state.room_points[others], centre[others], size[others], state.yaw[others])
         terms["object_in_body"] = LJ.object_in_body(surface, verts, normals)
         deepest = max(deepest, float(-dist.detach().min()), math.sqrt(float(terms["object_in_body"].detach())))
     return terms, deepest
 
 
 def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: JointFitConfig,
-               fixed: int | None) -> dict[str, float]:
+               seat_object: int | None) -> dict[str, float]:
     """With the body final, slide the objects along the floor out of the body and out of each
-    other (Adam on the centres' x and z; sizes, yaws and the floor fixed; ``fixed``: an object
-    that does not move, a sitter's seat), while lambda1 keeps their boxes on their detections.
+    other (Adam on the centres' x and z; sizes, yaws and the floor fixed), while lambda1 keeps
+    their boxes on their detections. A sitter's seat (``seat_object``) moves too, but its seat
+    and the backs of its thighs may rest in it (:func:`_room_terms`).
 
     Runs only when a violation is deeper than ``clear_trigger_m``; returns {"steps", "before_mm",
     "after_mm"} (the deepest violation before and after, see :func:`_room_terms`), {} when off.
     """
     if state.num_objects == 0 or not config.clear_iterations:
         return {}
-    verts = normals = None
+    verts = normals = seat = None
     if body is not None:
         with torch.no_grad():
             full = body.model(body.params).vertices[0] @ body.rot.T
@@ -932,20 +940,20 @@ def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: 
                                                state.size(), state.yaw)
             near = d.min(dim=0).values < reach
             verts, normals = full[near], all_normals[near]
+            if seat_object is not None:
+                sitting = torch.cat([body.model.region_vertex_ids("seat"), body.model.region_vertex_ids("thighs_back")])
+                seat = (seat_object, torch.isin(torch.nonzero(near).squeeze(1), sitting))
     with torch.no_grad():
-        _, before = _room_terms(state, verts, normals, config.clear_overlap_m, fixed)
+        _, before = _room_terms(state, verts, normals, config.clear_overlap_m, seat)
     if before <= config.clear_trigger_m:
         return {"steps": 0, "before_mm": round(1000 * before, 1), "after_mm": round(1000 * before, 1)}
-    movable = torch.ones(state.num_objects, 1)
-    if fixed is not None:
-        movable[fixed] = 0.0
     state.on_floor = config.objects_on_floor
     state.centre.requires_grad_(True)
     opt = torch.optim.Adam([state.centre], lr=config.clear_lr_m)
     best, since, steps = (before, state.centre.detach().clone()), 0, 0
     for steps in range(1, config.clear_iterations + 1):
         opt.zero_grad()
-        terms, deepest = _room_terms(state, verts, normals, config.clear_overlap_m, fixed)
+        terms, deepest = _room_terms(state, verts, normals, config.clear_overlap_m, seat)
         if deepest < best[0]:
             best, since = (deepest, state.centre.detach().clone()), 0
         since += 1
@@ -957,7 +965,6 @@ def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: 
         loss = loss + config.clear_weight * sum(terms.values())
         loss.backward()
         state.centre.grad[:, 1] = 0.0
-        state.centre.grad *= movable
         opt.step()
         if config.objects_on_floor:
             state.stand_on_floor()

@@ -69,10 +69,10 @@ def test_objects_apart_or_the_step_off_are_not_moved():
     assert log["room"] == {} and _exact_overlap(off) > 0.01
 
 
-def test_a_fixed_object_a_body_is_in_does_not_count_as_a_violation():
-    """A sitter's seat does not move in the last step, so a body inside it is no violation the
-    step can remove (it stopped after 60 futile steps on training seed 7); inside the other
-    object it is, at its exact depth."""
+def test_a_sitters_seat_region_may_rest_in_its_seat_and_nothing_else_may():
+    """A sitter rests on its seat: the vertices that sit (the seat and the backs of the thighs)
+    are no violation inside the seat object, the others are (a shin in the seat's front edge:
+    training seed 7), at their exact depth; the seat's own points inside the body do not count."""
     from holoscene.fit_joint import _room_terms
 
     state = _state(0.05)
@@ -82,9 +82,13 @@ def test_a_fixed_object_a_body_is_in_does_not_count_as_a_violation():
     cube = trimesh.creation.box((0.1, 0.1, 0.1))
     verts = torch.tensor(cube.vertices + [0.3, top + 0.05 - 0.015, -3.5], dtype=torch.float32)
     normals = torch.tensor(cube.vertex_normals, dtype=torch.float32)
+    bottom = verts[:, 1] < top
+    assert int(bottom.sum()) == 4
     terms, deepest = _room_terms(state, verts, normals, 0.0)
     assert abs(float(terms["body_in_object"]) - 4 * 0.015**2) < 1e-6  # its 4 bottom corners
     assert deepest >= 0.015 - 1e-4
-    terms, deepest = _room_terms(state, verts, normals, 0.0, fixed=0)
-    assert "body_in_object" not in terms or float(terms["body_in_object"]) == 0.0
-    assert deepest <= 0.0
+    terms, deepest = _room_terms(state, verts, normals, 0.0, seat=(0, bottom))
+    assert float(terms["body_in_object"]) == 0.0 and float(terms["object_in_body"]) == 0.0 and deepest <= 0.0
+    half = bottom & (verts[:, 0] < 0.3)  # two of the four corners sit, two do not
+    terms, deepest = _room_terms(state, verts, normals, 0.0, seat=(0, half))
+    assert abs(float(terms["body_in_object"]) - 2 * 0.015**2) < 1e-6 and abs(deepest - 0.015) < 1e-3
