@@ -226,8 +226,11 @@ def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
     soles = model.region_vertex_ids("soles").numpy()
     seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
     runs = {"off": {"body_on_floor": False}, "floor": {"rescale_onto_seat": False}, "seat": {}}
+    # the rescale alone: no rounds, no settle, and no last step sliding the chair out of the
+    # shins (it moves the seat too)
     out = {k: reconstruct(detections, model, replace(FAST, joint=replace(
-        FAST.joint, outer_iterations=0, settle=False, **kw)), body_result=body_fit) for k, kw in runs.items()}
+        FAST.joint, outer_iterations=0, settle=False, clear_iterations=0, **kw)), body_result=body_fit)
+        for k, kw in runs.items()}
     seat = out["seat"]
     assert seat.stage2_log["support"] == "seat" and out["off"].stage2_log["body_rescale"] == 1.0
 
