@@ -876,6 +876,16 @@ def _scene_contact_terms(state: SceneState, verts_world: torch.Tensor, body: _Bo
     return out
 
 
+def _object_distance(state: SceneState, points: torch.Tensor, centre: torch.Tensor, size: torch.Tensor,
+                     yaw: torch.Tensor) -> torch.Tensor:
+    """(O, P) signed distances (metres) of (P, 3) world points to the placed templates: exact from
+    their convex parts when every template has them (:mod:`holoscene.scene.parts`), else the
+    grids'."""
+    if state.parts is not None:
+        return distance_to_parts(points, state.parts, centre, size, yaw)
+    return sdf_and_normal_to_boxes(points, state.grids, state.half_extent, centre, size, yaw)[0]
+
+
 def _room_terms(state: SceneState, verts: torch.Tensor | None, normals: torch.Tensor | None,
                 overlap_m: float, seat: tuple[int, torch.Tensor] | None = None) -> tuple[dict[str, torch.Tensor], float]:
     """The violations :func:`_make_room` removes, as squared depths (m^2), and the deepest of them
@@ -896,10 +906,7 @@ def _room_terms(state: SceneState, verts: torch.Tensor | None, normals: torch.Te
         deepest = math.sqrt(float(overlap.detach()))  # from a sum of squares: at least the deepest point
     terms = {"object_overlap": overlap}
     if verts is not None and verts.shape[0]:
-        if state.parts is not None:
-            dist = distance_to_parts(verts, state.parts, centre, size, state.yaw)
-        else:
-            dist, _ = sdf_and_normal_to_boxes(verts, state.grids, state.half_extent, centre, size, state.yaw)
+        dist = _object_distance(state, verts, centre, size, state.yaw)
         others = list(range(state.num_objects))
         if seat is not None:
             k, on_seat = seat
@@ -933,11 +940,8 @@ def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: 
             all_normals = vertex_normals(full, body.model.faces)
             # only vertices an object can reach in the steps allowed (a step moves at most ~lr)
             reach = config.clear_iterations * config.clear_lr_m + 0.05
-            if state.parts is not None:  # a lower bound of the distance: no reachable vertex is left out
-                d = distance_to_parts(full, state.parts, state.box_centre(), state.size(), state.yaw)
-            else:
-                d, _ = sdf_and_normal_to_boxes(full, state.grids, state.half_extent, state.box_centre(),
-                                               state.size(), state.yaw)
+            # the parts' distance is a lower bound outside: no reachable vertex is left out
+            d = _object_distance(state, full, state.box_centre(), state.size(), state.yaw)
             near = d.min(dim=0).values < reach
             verts, normals = full[near], all_normals[near]
             if seat_object is not None:

@@ -118,7 +118,7 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
                    size0: np.ndarray, pitch: float, roll: float, floor_y: float, intr: Intrinsics,
                    optimise_camera: bool, camera_priors: list[CameraPrior],
                    foot_point_cam: np.ndarray | None, config: FloorSolveConfig,
-                   outline: np.ndarray | None = None) -> FloorSolution:
+                   outline: np.ndarray | None = None, covariance: bool = False) -> FloorSolution:
     """Least-squares boxes on the floor (and, with ``optimise_camera``, the camera).
 
     Args:
@@ -129,6 +129,8 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
         foot_point_cam: (3,) a body's foot point (camera frame) that should lie on the floor, or None.
         outline: (N, P, 3) unit-cube points bounding each row's image box (its template's hull);
             None: the box corners.
+        covariance: also the camera's covariance (:attr:`FloorSolution.camera_cov`, with
+            ``optimise_camera``): one Hessian of the objective, (5 N + 3)^2.
 
     Returns:
         the solution; with N = 0 only the camera terms act.
@@ -197,7 +199,7 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
     if leaves and (n or optimise_camera):
         opt.step(closure)
     cov = None
-    if optimise_camera and lo < float(cam[2].detach()) < hi:
+    if covariance and optimise_camera and lo < float(cam[2].detach()) < hi:
 
         def total(v: torch.Tensor) -> torch.Tensor:
             ls = v[2 * n:5 * n].reshape(n, 3)

@@ -344,7 +344,8 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
     o, k = len(boxes_2d), config.yaw_candidates
     yaws = -math.pi / 2 + math.pi * np.arange(k) / k
     rows = np.arange(o)
-    for _ in range(max(1, config.floor_rounds)):
+    rounds = max(1, config.floor_rounds)
+    for round_ in range(rounds):
         starts, _ = solve_candidates(boxes_2d, prior, yaws, intr, pitch, roll, config.centre_iterations, outline)
         cand = solve_on_floor(np.repeat(boxes_2d, k, axis=0), np.repeat(prior, k, axis=0), np.tile(yaws, o),
                               starts[..., [0, 2]].reshape(-1, 2), np.repeat(prior, k, axis=0), pitch, roll,
@@ -372,7 +373,7 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
                                      None if outline is None else outline[i:i + 1])
                 yaw[i], xz[i], size[i] = seat_yaw, one.centre[0, [0, 2]], one.size[0]
         sol = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, priors, foot,
-                             config.floor, outline)
+                             config.floor, outline, covariance=round_ == rounds - 1)  # the last round's only
         if not _finite_solution(sol):
             # seen on a rendered scene whose bed fills the image's corner: the camera went to 1e38
             logger.warning("scene init: the joint camera and floor solve diverged; the camera keeps its "

@@ -236,9 +236,10 @@ BUILDERS: dict[str, dict[str, Callable[[], list[manifold3d.Manifold]]]] = {
 }
 
 
-def normalise_to_unit_cube(vertices: np.ndarray) -> np.ndarray:
-    """Scale and shift (V, 3) vertices per axis so that their bounding box is [-0.5, 0.5]^3."""
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+def normalise_to_unit_cube(vertices: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Scale and shift (V, 3) vertices per axis so that their bounding box (or ``bounds``, (lo,
+    hi): another mesh's, e.g. the whole template's for one of its parts) is [-0.5, 0.5]^3."""
+    lo, hi = (vertices.min(axis=0), vertices.max(axis=0)) if bounds is None else bounds
     extent = hi - lo
     if np.any(extent <= 1e-9):
         raise InputError("mesh", f"degenerate mesh: bounding box extents {extent.tolist()}")
@@ -257,8 +258,8 @@ def half_spaces(points: np.ndarray, decimals: int = 9) -> np.ndarray:
 def _from_parts(name: str, category: str, parts: list[manifold3d.Manifold]) -> Template:
     mesh = _union(parts).to_mesh()
     raw = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
-    lo, hi = raw.min(axis=0), raw.max(axis=0)
-    unit = [(np.asarray(p.to_mesh().vert_properties[:, :3], dtype=np.float64) - (lo + hi) / 2) / (hi - lo)
+    bounds = raw.min(axis=0), raw.max(axis=0)
+    unit = [normalise_to_unit_cube(np.asarray(p.to_mesh().vert_properties[:, :3], dtype=np.float64), bounds)
             for p in parts]
     return Template(name, category, normalise_to_unit_cube(raw), np.asarray(mesh.tri_verts, dtype=np.int64),
                     tuple(half_spaces(u) for u in unit))
