@@ -175,6 +175,11 @@ class JointFitConfig:
     #: after the last round, rescale a body on its feet about the camera (the image unchanged)
     #: so that its lowest sole point is ``support_target_m`` above the floor
     settle: bool = True
+    #: ... lower than ``support_target_m`` when the other foot would be more than this over the
+    #: floor, down to ``floor_tolerance_m`` under it (:func:`both_feet_target`): the lean about the
+    #: axis across the ray lifts the farther of two feet set apart along the ray, and the check's
+    #: support polygon took one foot (training seeds 6 and 18: 12 and 9 mm up). None: off
+    both_feet_high_m: float | None = 0.007
     #: ... after a last body step of this many L-BFGS iterations (the physics terms converge
     #: slower than the alternation's short steps)
     settle_iterations: int = 60
@@ -755,6 +760,28 @@ def _rotvec(matrix: torch.Tensor) -> torch.Tensor:
     return torch.as_tensor(Rotation.from_matrix(matrix.numpy()).as_rotvec())
 
 
+def both_feet_target(feet_lowest_m: tuple[float, float], target_m: float, high_m: float, below_m: float) -> float:
+    """Where to put a standing body's lowest sole point (metres over the floor) so that both
+    feet rest on it: ``target_m``, unless the other foot's lowest point, ``feet_lowest_m``'s
+    spread higher, would then be more than ``high_m`` over the floor; then lower by the excess,
+    down to ``-below_m`` (the foot pressed that far into the floor). A body rescaled about the
+    camera keeps the difference between its feet, so this splits it between them."""
+    spread = abs(feet_lowest_m[0] - feet_lowest_m[1])
+    return max(-below_m, min(target_m, high_m - spread))
+
+
+def _feet_lowest(body: _Body, floor_y: float) -> tuple[float, float]:
+    """Each foot's lowest sole point (metres over the floor), left then right (by the nearer
+    ankle), of the body as it is."""
+    model = body.model
+    with torch.no_grad():
+        out = model(body.params)
+        soles = model.region_vertex_ids("soles")
+        side = _sole_parts(model, out, soles, halves=False)
+        heights = (out.vertices[0, soles] @ body.rot.T)[:, 1] - floor_y
+    return tuple(float(heights[side == k].min()) if bool((side == k).any()) else math.inf for k in (0, 1))
+
+
 def _rescale_onto_floor(body: _Body, floor_y: float, config: JointFitConfig, lowest: int, target_m: float,
                         passes: int) -> float:
     """Rescale the body about the camera (its image unchanged, :func:`rescale_body`) so that the
@@ -1112,8 +1139,11 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         _, b.params, lean_deg = best  # the pass that left the centre of mass deepest inside
         body_s += time.perf_counter() - t
     if b is not None and config.settle and b.support == "feet":
-        settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=config.support_target_m,
-                                     passes=2)
+        target = config.support_target_m
+        if config.both_feet_high_m is not None:
+            target = both_feet_target(_feet_lowest(b, float(state.floor_y)), target, config.both_feet_high_m,
+                                      config.floor_tolerance_m)
+        settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=target, passes=2)
     t = time.perf_counter()
     room = _make_room(b, state, intr, config, seat_object if b is not None and b.support == "seat" else None)
     scene_s += time.perf_counter() - t

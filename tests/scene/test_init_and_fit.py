@@ -370,6 +370,50 @@ def test_lean_angle_is_the_smallest_turn_that_puts_the_centre_of_mass_inside():
     assert far == pytest.approx(-math.radians(15))
 
 
+def test_both_feet_target_splits_the_feet_difference_only_when_the_higher_would_leave_the_band():
+    from holoscene.fit_joint import both_feet_target
+
+    # feet 1 mm apart: the lowest point goes to the usual 2 mm target
+    assert both_feet_target((0.010, 0.011), 0.002, 0.007, 0.003) == pytest.approx(0.002)
+    # 6 mm apart: the higher foot would be at 8 mm, so the lowest goes to 1 mm and it to 7 mm
+    assert both_feet_target((0.040, 0.034), 0.002, 0.007, 0.003) == pytest.approx(0.001)
+    # 12.3 mm apart: the lower foot goes no deeper than 3 mm into the floor (the higher at 9.3 mm)
+    assert both_feet_target((0.0, 0.0123), 0.002, 0.007, 0.003) == pytest.approx(-0.003)
+
+
+def test_the_last_rescale_puts_both_feet_of_a_raised_foot_body_in_the_band(anny_body):
+    from holoscene.body.model import standing_rest
+    from holoscene.fit_joint import (
+        _ankle_rows,
+        _feet_lowest,
+        _make_body,
+        _rescale_onto_floor,
+        both_feet_target,
+    )
+
+    model = anny_body
+    params = standing_rest(model, torch.zeros(model.num_shape))
+    up = torch.as_tensor(root_up(model, params), dtype=torch.float32)
+    rot = _rotation_taking(up, torch.tensor([0.0, 1.0, 0.0]))
+    # the left foot turned a few degrees at the ankle; the body moved 3 m from the camera (the
+    # rescale is about the camera, whatever the direction) with its soles below it
+    pose = params.body_pose.clone()
+    pose[0, _ankle_rows(model)[0], 0] += math.radians(4)
+    params = params.with_(body_pose=pose)
+    body = _make_body(model, params, None, rot, JointFitConfig())
+    body.params = params.with_(transl=params.transl + rot.T @ torch.tensor([0.0, -0.3, -3.0]))
+    left, right = _feet_lowest(body, 0.0)
+    spread = abs(left - right)
+    assert 0.006 < spread < 0.013  # one foot raised by a few mm over the other
+    floor_y = min(left, right) - 0.05  # the floor 5 cm under the lowest sole point
+    config = JointFitConfig()
+    target = both_feet_target((left, right), config.support_target_m, 0.007, config.floor_tolerance_m)
+    _rescale_onto_floor(body, floor_y, config, lowest=1, target_m=target, passes=2)
+    after = sorted(_feet_lowest(body, floor_y))
+    assert after[0] == pytest.approx(target, abs=5e-4)
+    assert after[1] <= 0.008 and after[0] >= -0.0035  # both feet within the check's 1 cm band
+
+
 def test_plant_feet_turns_the_ankles_alone_until_the_soles_lie_flat(anny_body):
     from types import SimpleNamespace
 
