@@ -143,6 +143,8 @@ class PersonFit:
         stage_losses / stage_seconds: per stage name, the winning start's loss and the time.
         evaluations: closure evaluations over all stages; mode / flipped: the winning start.
         shape_summary: readable shape (e.g. Anny phenotype values).
+        others: the other starts that reached the last stage, best first, each as its own
+            PersonFit (their ``others`` empty): the scene may prefer one (Stage II's seat test).
     """
 
     index: int
@@ -159,6 +161,7 @@ class PersonFit:
     flipped: bool
     start_losses: dict[str, float]
     shape_summary: dict
+    others: tuple[PersonFit, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -435,9 +438,14 @@ def fit_person(person: PersonDetection, intr: Intrinsics, model: BodyModel,
             progress(stage.name, (i + 1) / len(config.stages))
     if per_start is None:
         raise ValueError("config.stages is empty")
-    best = int(torch.nan_to_num(per_start, nan=math.inf).argmin())
-    return _person_result(problem, params.select(best), index, names[best], bool(flipped[best]),
-                          dict(zip(names, per_start.tolist())), stage_losses, stage_seconds, evaluations)
+    order = torch.nan_to_num(per_start, nan=math.inf).argsort().tolist()
+    losses = dict(zip(names, per_start.tolist()))
+    others = tuple(_person_result(problem, params.select(k), index, names[k], bool(flipped[k]), losses,
+                                  stage_losses, stage_seconds, evaluations)
+                   for k in order[1:] if math.isfinite(float(per_start[k])))
+    best = order[0]
+    return replace(_person_result(problem, params.select(best), index, names[best], bool(flipped[best]),
+                                  losses, stage_losses, stage_seconds, evaluations), others=others)
 
 
 def _person_result(problem: BodyProblem, params: BodyParams, index: int, mode: str, flipped: bool,

@@ -164,6 +164,9 @@ class JointFitConfig:
     #: grown by this much (see :func:`_choose_support`); the body is then rescaled onto that seat,
     #: not onto the floor (:func:`seat_depth_factor`)
     seat_search_m: float = 0.1
+    #: a sitting start whose Stage I loss is within this fraction of a non-sitting winner's is
+    #: taken instead when its seat rests on an object (:func:`seated_alternative`); 0: off
+    sit_switch_ratio: float = 0.05
     #: False: a seated body too is rescaled onto the floor alone (the code before 2026-12-17)
     rescale_onto_seat: bool = True
     support_target_m: float = 0.002
@@ -408,6 +411,56 @@ def support_kind(body_mode: str, seat_distance_m: float, seat_height_m: float,
         else "feet"
 
 
+def seat_under(seat_world: torch.Tensor, state: SceneState, config: JointFitConfig) -> tuple[int | None, float, float]:
+    """The object under a body's seat region and how close: (its index or None, the seat
+    region's distance to it in metres (inf without one), the region's lowest point over the
+    floor in metres). Only an object under the region's centre, its footprint grown by
+    ``seat_search_m``, counts (not the table the person sits at).
+
+    Args:
+        seat_world: (P, 3) the seat and thigh-back vertices (world frame, metres).
+    """
+    seat_object, dist = None, math.inf
+    with torch.no_grad():
+        if state.num_objects:
+            centre, size = state.box_centre(), state.size()
+            d, _ = sdf_and_normal_to_boxes(seat_world, state.grids, state.half_extent, centre, size, state.yaw)
+            local = torch.einsum("oji,oj->oi", yaw_matrix(state.yaw), seat_world.mean(dim=0) - centre)  # (O, 3)
+            under = (local[:, [0, 2]].abs() <= size[:, [0, 2]] / 2 + config.seat_search_m).all(dim=1)
+            if bool(under.any()):
+                nearest = torch.where(under, d.min(dim=1).values, torch.full_like(d[:, 0], math.inf))
+                seat_object = int(nearest.argmin())
+                dist = float(nearest[seat_object])
+        height = float(seat_world[:, 1].min() - state.floor_y)
+    return seat_object, dist, height
+
+
+def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, config: JointFitConfig) -> PersonFit | None:
+    """A sitting start of ``fit`` to take instead of its winning pose, or None.
+
+    One image often fits a sitter about as well crouching (training seed 4: crouching 887,
+    sitting 896, the crouching body then 183 mm off balance with no seat under it). When the
+    winner does not sit, the best of ``fit.others`` that does, whose Stage I loss is within
+    ``sit_switch_ratio`` of the winner's and whose seat region rests on an object of the scene
+    (:func:`seat_under`, :func:`support_kind`), is returned; 0 turns the test off."""
+    if config.sit_switch_ratio <= 0.0 or fit.mode.startswith("sitting"):
+        return None
+    best = fit.start_losses.get(fit.mode + ("+flipped" if fit.flipped else ""), math.nan)
+    seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
+    rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
+    for other in fit.others:
+        loss = fit.start_losses.get(other.mode + ("+flipped" if other.flipped else ""), math.inf)
+        if not other.mode.startswith("sitting") or not loss <= best * (1.0 + config.sit_switch_ratio):
+            continue
+        seat = torch.as_tensor(other.vertices[seat_ids.numpy()], dtype=torch.float32) @ rot.T
+        _, dist, height = seat_under(seat, state, config)
+        if support_kind(other.mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15) == "seat":
+            logger.info("the person sits: the %s start (loss %.1f) over the %s one (%.1f), a seat under it",
+                        other.mode, loss, fit.mode, best)
+            return other
+    return None
+
+
 def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitConfig) -> int | None:
     """Decide once, from the Stage I body and the scene before the first round, what carries
     the body (``body.support``, ``body.feet_down``); returns the index of the object it sits on,
@@ -416,22 +469,10 @@ def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitC
     a seat 7 cm in front of its chair's box was read as a body sitting on nothing)."""
     if body.subset_seat is None:
         return None
-    seat_object = None
     with torch.no_grad():
         verts = body.model(body.params).vertices[0] @ body.rot.T
         seat = verts[body.subset[body.subset_seat]]
-        dist = math.inf
-        if state.num_objects:
-            centre, size = state.box_centre(), state.size()
-            d, _ = sdf_and_normal_to_boxes(seat, state.grids, state.half_extent, centre, size, state.yaw)
-            # only an object under the seat can carry it (not the table the person sits at)
-            local = torch.einsum("oji,oj->oi", yaw_matrix(state.yaw), seat.mean(dim=0) - centre)  # (O, 3)
-            under = (local[:, [0, 2]].abs() <= size[:, [0, 2]] / 2 + config.seat_search_m).all(dim=1)
-            if bool(under.any()):
-                nearest = torch.where(under, d.min(dim=1).values, torch.full_like(d[:, 0], math.inf))
-                seat_object = int(nearest.argmin())
-                dist = float(nearest[seat_object])
-        height = float(seat[:, 1].min() - state.floor_y)
+    seat_object, dist, height = seat_under(seat, state, config)
     body.support = support_kind(mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15)
     logger.debug("stage II: pose %s, seat %.3f m from the object under it, %.3f m above the floor: support %s",
                  mode, dist, height, body.support)

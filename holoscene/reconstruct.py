@@ -29,7 +29,7 @@ from holoscene.body.keypoints import NAMES as KEYPOINT_NAMES
 from holoscene.body.model import BodyModel, BodyParams, root_up
 from holoscene.camera import Intrinsics, floor_in_camera, world_from_cam
 from holoscene.fit_body import BodyFitConfig, BodyFitResult, PersonFit, fit_people
-from holoscene.fit_joint import BodyTerms, JointFitConfig, fit_joint
+from holoscene.fit_joint import BodyTerms, JointFitConfig, fit_joint, seated_alternative
 from holoscene.fit_scene import SceneFitConfig, SceneState, fit_scene_stage1
 from holoscene.io import Detections
 from holoscene.losses.scene import projected_boxes
@@ -247,6 +247,10 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
     t = time.perf_counter()
     first = fits[0] if fits else None
     state, categories, templates, sources = _scene_state(detections, first, model, config)
+    seated = None if first is None or not config.stage2 else seated_alternative(first, model, state, config.joint)
+    if seated is not None:  # a sitting start with a seat under it: the scene starts again from it
+        first = fits[0] = seated
+        state, categories, templates, sources = _scene_state(detections, first, model, config)
     scene_init = _snapshot(state)
     timings["scene_init"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -268,6 +272,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
             bodies[0] = _body_snapshot(model, params)
         timings.update({f"stage2_{k}": v for k, v in log.items() if k.endswith("seconds")})
         stage2_log = {k: v for k, v in log.items() if not k.endswith("seconds")}
+        stage2_log["pose_from_scene"] = None if seated is None else seated.mode
     timings["stage2"] = time.perf_counter() - t
     _refresh_layout(state, bodies, config.init)
     # a reused body fit took its time elsewhere: count it once
