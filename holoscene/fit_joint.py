@@ -234,7 +234,13 @@ class JointFitConfig:
     clear_lr_m: float = 0.005       #: Adam, metres per step
     clear_weight: float = 1e5       #: on the squared depths (m^2), against lambda1's pixels
     clear_trigger_m: float = 0.003
-    clear_patience: int = 30        #: steps without a shallower deepest violation: stop
+    #: steps without a shallower deepest violation: stop. 30 stopped training seed 38 (a thigh
+    #: 84 mm in a desk) at 83 mm; at 60 it went on to 2 mm in 45 steps
+    clear_patience: int = 60
+    #: ... and stop after this many steps when the deepest violation is not yet this much
+    #: shallower than before the first (m)
+    clear_stall_steps: int = 10
+    clear_stall_m: float = 1e-4
     #: the objects' surface samples may lie this deep inside one another (the check's hulls
     #: round a template's corners outward by a few millimetres)
     clear_overlap_m: float = 0.0
@@ -1029,8 +1035,11 @@ def _make_room(body: _Body | None, state: SceneState, intr: Intrinsics, config: 
         if deepest < best[0]:
             best, since = (deepest, state.centre.detach().clone()), 0
         since += 1
-        # done, or stuck (Adam circling a violation it cannot remove)
-        if deepest <= config.clear_trigger_m or since > config.clear_patience:
+        # done, or stuck (Adam circling a violation it cannot remove), or never moving it at all
+        # (a sitter sunk into its seat by vertices other than the seat's: no slide along the floor
+        # lifts it; 31 steps of about 0.1 s each went to such seats)
+        stalled = steps > config.clear_stall_steps and before - best[0] < config.clear_stall_m
+        if deepest <= config.clear_trigger_m or since > config.clear_patience or stalled:
             break
         loss = config.reprojection * LS.box_reprojection(state.outline_cam(), state.boxes_2d, intr,
                                                          config.reprojection_beta_px)

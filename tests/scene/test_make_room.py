@@ -69,6 +69,19 @@ def test_objects_apart_or_the_step_off_are_not_moved():
     assert log["room"] == {} and _exact_overlap(off) > 0.01
 
 
+def test_the_step_gives_up_after_a_few_steps_that_do_not_move_the_deepest_violation():
+    """A violation that the first ``clear_stall_steps`` steps do not make ``clear_stall_m``
+    shallower stops the step there (a sitter sunk into its seat from above: no slide lifts
+    it). A shelf 5 cm into a desk, both held by their boxes, creeps out over all 60 steps; asked
+    for a 1 m gain in the first ten, the step stops after 11."""
+    base = replace(JointFitConfig(), outer_iterations=0)
+    _, log = fit_joint(_state(-0.05), INTR, None, base)
+    assert log["room"]["steps"] == base.clear_iterations and log["room"]["after_mm"] < log["room"]["before_mm"] - 1
+    _, log = fit_joint(_state(-0.05), INTR, None, replace(base, clear_stall_m=1.0))
+    assert log["room"]["steps"] == base.clear_stall_steps + 1
+    assert log["room"]["after_mm"] < log["room"]["before_mm"]  # it moved, not by enough
+
+
 def test_a_sitters_seat_region_may_rest_in_its_seat_and_nothing_else_may():
     """A sitter rests on its seat: the vertices that sit (the seat and the backs of the thighs)
     are no violation inside the seat object, the others are (a shin in the seat's front edge:
