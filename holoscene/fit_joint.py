@@ -164,6 +164,12 @@ class JointFitConfig:
     #: grown by this much (see :func:`_choose_support`); the body is then rescaled onto that seat,
     #: not onto the floor (:func:`seat_depth_factor`)
     seat_search_m: float = 0.1
+    #: a sitting body with no object under its seat at its Stage I depth is moved along its
+    #: camera ray (rescaled about the camera, its image unchanged; within ``max_rescale``) to the
+    #: nearest depth at which one is (:func:`seat_along_ray`): the body's depth comes from an
+    #: assumed height and the chair's from its box, and training seeds 67 and 73 sat 0.35 and
+    #: 0.8 m from their chairs along the ray, on nothing, 110 and 190 mm off balance. False: off
+    seat_along_ray: bool = True
     #: a sitting start whose Stage I loss is within this fraction of a non-sitting winner's is
     #: taken instead when its seat rests on an object (:func:`seated_alternative`); 0: off
     sit_switch_ratio: float = 0.05
@@ -441,6 +447,28 @@ def seat_under(seat_world: torch.Tensor, state: SceneState, config: JointFitConf
     return seat_object, dist, height
 
 
+def seat_along_ray(seat_world: torch.Tensor, mode: str, state: SceneState, config: JointFitConfig,
+                   steps: int = 51) -> tuple[float, int] | None:
+    """The depth factor nearest 1 (of ``steps`` on a log scale within ``max_rescale``) at which a
+    sitting body's seat region, scaled about the camera (the world origin) by it, is over an
+    object that carries it (:func:`seat_under`, :func:`support_kind`), and that object's index;
+    None when no factor puts one there or the pose does not sit.
+
+    Args:
+        seat_world: (P, 3) the seat and thigh-back vertices (world frame, metres).
+        mode: the Stage I pose mode ("sitting..." sits).
+    """
+    if not mode.startswith("sitting"):
+        return None
+    logs = torch.linspace(-config.max_rescale, config.max_rescale, steps, dtype=torch.float64)
+    for log_factor in logs[torch.argsort(logs.abs(), stable=True)].tolist():
+        factor = math.exp(log_factor)
+        obj, dist, height = seat_under(seat_world * factor, state, config)
+        if support_kind(mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15) == "seat":
+            return factor, obj
+    return None
+
+
 def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, config: JointFitConfig) -> PersonFit | None:
     """A sitting start of ``fit`` to take instead of its winning pose, or None.
 
@@ -482,6 +510,14 @@ def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitC
     body.support = support_kind(mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15)
     logger.debug("stage II: pose %s, seat %.3f m from the object under it, %.3f m above the floor: support %s",
                  mode, dist, height, body.support)
+    if body.support == "feet" and config.seat_along_ray:
+        found = seat_along_ray(seat, mode, state, config)
+        if found is not None:
+            factor, seat_object = found
+            body.params = rescale_body(body.model, body.params, factor)
+            body.support = "seat"
+            logger.debug("stage II: body rescaled by %.3f along its ray onto the seat of object %d", factor,
+                         seat_object)
     return seat_object if body.support == "seat" else None
 
 
@@ -700,7 +736,11 @@ def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m:
                 axis = turn / angle if angle > 0.0 else axis
             else:
                 angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m, max_rad)
-            rotvec = axis * _clear_of_objects(state, verts, pivot, axis, angle, allowance_m)
+            cleared = _clear_of_objects(state, verts, pivot, axis, angle, allowance_m)
+            logger.debug("stage II: lean %.1f deg wanted, %.1f deg clear of the objects; centre of mass %.0f mm "
+                         "inside the support polygon of %d points (unturned)", math.degrees(angle),
+                         math.degrees(cleared), 1e3 * float(_depth_or_inf(support[:, [0, 2]], com)), len(support))
+            rotvec = axis * cleared
         rot = body.rot.double()
         turn = rot.T @ axis_angle_to_matrix(rotvec) @ rot  # the same turn in the camera frame
         pivot_cam = rot.T @ pivot
@@ -709,6 +749,11 @@ def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m:
         body.params = p.with_(global_orient=_rotvec(orient).to(p.global_orient.dtype)[None],
                               transl=(turn @ (p.transl[0].double() - pivot_cam) + pivot_cam).to(p.transl.dtype)[None])
     return float(rotvec.norm())
+
+
+def _depth_or_inf(support_xz: torch.Tensor, com_world: torch.Tensor) -> float:
+    depth = hull_depth(support_xz, com_world[None, [0, 2]])
+    return -math.inf if depth is None else float(depth[0])
 
 
 def support_depth(body: _Body, state: SceneState, band_m: float) -> float:

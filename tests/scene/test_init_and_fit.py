@@ -564,3 +564,44 @@ def test_lean_rotation_turns_about_the_ray_only_where_it_must():
     along = lean_rotation(com, pivot, axis, side, support, 0.02, math.radians(10), 0.0, steps=41, side_steps=1)
     p = (axis_angle_to_matrix(along) @ com)[[0, 2]]
     assert float(p[0]) > 0.1 - 1e-9
+
+
+def test_seat_along_ray_moves_a_sitter_to_the_nearest_depth_with_its_chair_under_it():
+    from holoscene.fit_joint import seat_along_ray
+    from holoscene.scene.inferred import object_under
+
+    # a box (the "other" template, a full box) 0.56 x 0.84 x 0.58 with its top at FLOOR + 0.84;
+    # a seat patch 3 cm over that height and 0.5 m nearer the camera than the box's centre, on
+    # the ray through it: only farther along the ray is it over the footprint (grown 0.1 m)
+    size = SIZES[0]
+    centre, boxes = _scene([size], XZ[:1], [0.0])
+    state = _state(centre, [size], boxes, [0.0], FLOOR)
+    config = JointFitConfig()
+    target = torch.tensor([XZ[0][0], FLOOR + size[1] + 0.03, XZ[0][1]], dtype=torch.float64)
+    mid = target * (1.0 - 0.5 / float(target.norm()))
+    offsets = torch.tensor([[dx, 0.0, dz] for dx in (-0.1, 0.0, 0.1) for dz in (-0.1, 0.0, 0.1)], dtype=torch.float64)
+    seat = (mid + offsets).float()
+
+    def reference(points, steps=51):  # the first factor by |log| whose seat centre is over the grown footprint
+        logs = np.linspace(-config.max_rescale, config.max_rescale, steps)
+        for f in np.exp(logs[np.argsort(np.abs(logs), kind="stable")]):
+            p = points.double().numpy() * f
+            if object_under(p.mean(axis=0)[[0, 2]], centre, np.array([size]), np.zeros(1), config.seat_search_m) \
+                    is not None and p[:, 1].min() - FLOOR > 0.2:
+                return f
+        return None
+
+    found = seat_along_ray(seat, "sitting", state, config)
+    want = reference(seat)
+    assert found is not None and want is not None
+    factor, obj = found
+    assert obj == 0 and factor == pytest.approx(want)
+    # farther, by about the distance to the grown footprint's near edge over the seat's distance
+    edge = (0.5 - size[2] / 2 - config.seat_search_m) / float(mid.norm())
+    assert 1.0 + edge - 0.011 < factor < 1.0 + edge + 0.011
+    # the seat scaled by that factor is over the object: the support test now says "seat"
+    assert seat_along_ray((seat.double() * factor).float(), "sitting", state, config)[0] == pytest.approx(1.0)
+    # a standing body is never moved onto a seat, and a chair beyond the rescale bound is not found
+    assert seat_along_ray(seat, "standing", state, config) is None
+    far = (target * (1.0 - 2.0 / float(target.norm())) + offsets).float()
+    assert reference(far) is None and seat_along_ray(far, "sitting", state, config) is None
