@@ -423,6 +423,11 @@ def support_kind(body_mode: str, seat_distance_m: float, seat_height_m: float,
         else "feet"
 
 
+def _support(mode: str, seat_distance_m: float, seat_height_m: float, config: JointFitConfig) -> str:
+    """:func:`support_kind` with Stage II's distance bound: the seat search's growth plus 0.15 m."""
+    return support_kind(mode, seat_distance_m, seat_height_m, max_seat_distance_m=config.seat_search_m + 0.15)
+
+
 def seat_under(seat_world: torch.Tensor, state: SceneState, config: JointFitConfig) -> tuple[int | None, float, float]:
     """The object under a body's seat region and how close: (its index or None, the seat
     region's distance to it in metres (inf without one), the region's lowest point over the
@@ -464,7 +469,7 @@ def seat_along_ray(seat_world: torch.Tensor, mode: str, state: SceneState, confi
     for log_factor in logs[torch.argsort(logs.abs(), stable=True)].tolist():
         factor = math.exp(log_factor)
         obj, dist, height = seat_under(seat_world * factor, state, config)
-        if support_kind(mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15) == "seat":
+        if _support(mode, dist, height, config) == "seat":
             return factor, obj
     return None
 
@@ -488,7 +493,7 @@ def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, conf
             continue
         seat = torch.as_tensor(other.vertices[seat_ids.numpy()], dtype=torch.float32) @ rot.T
         _, dist, height = seat_under(seat, state, config)
-        if support_kind(other.mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15) == "seat":
+        if _support(other.mode, dist, height, config) == "seat":
             logger.info("the person sits: the %s start (loss %.1f) over the %s one (%.1f), a seat under it",
                         other.mode, loss, fit.mode, best)
             return other
@@ -507,7 +512,7 @@ def _choose_support(body: _Body, state: SceneState, mode: str, config: JointFitC
         verts = body.model(body.params).vertices[0] @ body.rot.T
         seat = verts[body.subset[body.subset_seat]]
     seat_object, dist, height = seat_under(seat, state, config)
-    body.support = support_kind(mode, dist, height, max_seat_distance_m=config.seat_search_m + 0.15)
+    body.support = _support(mode, dist, height, config)
     logger.debug("stage II: pose %s, seat %.3f m from the object under it, %.3f m above the floor: support %s",
                  mode, dist, height, body.support)
     if body.support == "feet" and config.seat_along_ray:
@@ -737,9 +742,10 @@ def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m:
             else:
                 angle = lean_angle(com, pivot, axis, support[:, [0, 2]], margin_m, max_rad)
             cleared = _clear_of_objects(state, verts, pivot, axis, angle, allowance_m)
-            logger.debug("stage II: lean %.1f deg wanted, %.1f deg clear of the objects; centre of mass %.0f mm "
-                         "inside the support polygon of %d points (unturned)", math.degrees(angle),
-                         math.degrees(cleared), 1e3 * float(_depth_or_inf(support[:, [0, 2]], com)), len(support))
+            if logger.isEnabledFor(logging.DEBUG):  # a hull of its own: only when it is printed
+                logger.debug("stage II: lean %.1f deg wanted, %.1f deg clear of the objects; centre of mass %.0f mm "
+                             "inside the support polygon of %d points (unturned)", math.degrees(angle),
+                             math.degrees(cleared), 1e3 * _depth_or_inf(support[:, [0, 2]], com), len(support))
             rotvec = axis * cleared
         rot = body.rot.double()
         turn = rot.T @ axis_angle_to_matrix(rotvec) @ rot  # the same turn in the camera frame
@@ -752,6 +758,8 @@ def _lean(body: _Body, state: SceneState, margin_m: float | None = None, band_m:
 
 
 def _depth_or_inf(support_xz: torch.Tensor, com_world: torch.Tensor) -> float:
+    """How far (m) the floor projection of (3,) ``com_world`` lies inside the hull of (P, 2)
+    ``support_xz`` (:func:`hull_depth`); -inf when the hull is degenerate."""
     depth = hull_depth(support_xz, com_world[None, [0, 2]])
     return -math.inf if depth is None else float(depth[0])
 
@@ -766,8 +774,7 @@ def support_depth(body: _Body, state: SceneState, band_m: float) -> float:
         com = LP.centre_of_mass(verts, body.subset_volume.double(), body.subset_count.double())
         soles = verts[body.subset_foot >= 0]
         support = soles[soles[:, 1] - float(state.floor_y) <= band_m]
-        depth = hull_depth(support[:, [0, 2]], com[None, [0, 2]]) if len(support) >= 3 else None
-        return -math.inf if depth is None else float(depth[0])
+        return _depth_or_inf(support[:, [0, 2]], com) if len(support) >= 3 else -math.inf
 
 
 def _clear_of_objects(state: SceneState, verts_world: torch.Tensor, pivot: torch.Tensor, axis: torch.Tensor,
