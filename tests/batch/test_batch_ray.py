@@ -73,7 +73,9 @@ def test_embedded_ray_a_malformed_input_resume_and_retry(tmp_path):
     assert field.startswith("people[0]") and lines["bad"]["error"]["message"].startswith(f"{field}: ")
     for name in ("a", "b"):
         assert lines[name]["status"] == "done" and lines[name]["error"] is None
-        assert lines[name]["plausible"] is None and lines[name]["seconds"] > 1.0
+        # the work's own time, not zero: a Stage I fit took 0.9-0.95 s on the fastest machine seen
+        # (2026-12-24, where "> 1.0" failed once), several seconds on slower ones
+        assert lines[name]["plausible"] is None and lines[name]["seconds"] > 0.2
         assert sorted(p.name for p in (out / name).iterdir()) == ["batch.json", "overlay.png", "result.json",
                                                                    "scene.glb"]
     result_a, result_b = (json.loads((out / n / "result.json").read_text()) for n in ("a", "b"))
