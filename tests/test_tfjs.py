@@ -237,3 +237,29 @@ def test_unknown_op_and_bad_files_are_clear_errors(tmp_path):
     g = write_model(tmp_path, [{"name": "out", "op": "Sigmoid", "input": ["x"]}], {})
     with pytest.raises(tfjs.GraphModelError, match="not fed"):
         tfjs.run_graph(g, {}, ["out"])
+
+
+def test_layout_ops_of_an_onnx_conversion_match_numpy(tmp_path):
+    """Transpose, Pad, PadV2, SplitV, LeakyRelu and SparseToDense (NanoDet's graph: an ONNX
+    export converted to TF.js) against numpy, in one graph."""
+    x = RNG.normal(size=(1, 3, 4, 5)).astype(np.float32)
+    nodes = [{"name": "t", "op": "Transpose", "input": ["x", "perm"]},
+             {"name": "p", "op": "Pad", "input": ["t", "pads"]},
+             {"name": "p2", "op": "PadV2", "input": ["x", "pads2", "fill"]},
+             {"name": "sp", "op": "SplitV", "input": ["x", "sizes", "axis"], "attr": {"num_split": {"i": "2"}}},
+             {"name": "lr", "op": "LeakyRelu", "input": ["sp:1"], "attr": {"alpha": {"f": 0.1}}},
+             {"name": "sd", "op": "SparseToDense", "input": ["where", "shape", "vals", "zero"]}]
+    weights = {"perm": np.array([0, 2, 3, 1], np.int32), "pads": np.array([[0, 0], [1, 2], [0, 1], [0, 0]], np.int32),
+               "pads2": np.array([[0, 0], [0, 0], [2, 0], [0, 3]], np.int32), "fill": np.array(-1.5, np.float32),
+               "sizes": np.array([2, -1], np.int32), "axis": np.array(3, np.int32),
+               "where": np.array([[0], [3]], np.int32), "shape": np.array([5], np.int32),
+               "vals": np.array([7, 9], np.int32), "zero": np.array(0, np.int32)}
+    g = write_model(tmp_path, nodes, weights, outputs=("p", "p2", "sp", "lr", "sd"))
+    p, p2, sp0, sp1, lr, sd = tfjs.run_graph(g, {"x": torch.from_numpy(x)}, ["p", "p2", "sp:0", "sp:1", "lr", "sd"])
+    t = x.transpose(0, 2, 3, 1)
+    np.testing.assert_array_equal(p.numpy(), np.pad(t, [(0, 0), (1, 2), (0, 1), (0, 0)]))
+    np.testing.assert_array_equal(p2.numpy(), np.pad(x, [(0, 0), (0, 0), (2, 0), (0, 3)], constant_values=-1.5))
+    np.testing.assert_array_equal(sp0.numpy(), x[..., :2])
+    np.testing.assert_array_equal(sp1.numpy(), x[..., 2:])
+    np.testing.assert_allclose(lr.numpy(), np.where(x[..., 2:] > 0, x[..., 2:], 0.1 * x[..., 2:]), rtol=1e-6)
+    assert sd.tolist() == [7, 0, 0, 9, 0]

@@ -8,8 +8,9 @@
   graph model run on torch by :mod:`holoscene.detect.tfjs`): a person stands when both agree or
   one is strong, and a person MoveNet alone finds gets BlazePose on a crop around it
   (:class:`~holoscene.detect.pose.FusionConfig`); each person says which detectors found it.
-- :func:`detect_objects`: MediaPipe Objectron's SSD MobileNetV2 (Open Images V4), boxes of the
-  categories chair, table and desk (no offline model here covers sofa or bed).
+- :func:`detect_objects`: MediaPipe Objectron's SSD MobileNetV2 (Open Images V4: chair, table,
+  desk) and NanoDet-m (COCO-80: chair, sofa, bed, table, toilet; a TF.js graph model run on
+  torch), one box per piece (:func:`holoscene.detect.objects.merge_boxes`), each with its source.
 - :func:`detections_from_image`: both, as a document in the project's detections format
   (:func:`holoscene.io.parse_detections` accepts it), with the camera's pitch and roll (and the
   focal length when it can be seen) from the image's lines (:mod:`holoscene.detect.vanishing`).
@@ -83,6 +84,7 @@ def preload(pose: PoseConfig = DEFAULT_POSE, objects: ObjectConfig = DEFAULT_OBJ
     Raises:
         ModelUnavailableError: models or runtime missing (the message names the install command).
     """
+    from holoscene.detect.coco import load_nanodet
     from holoscene.detect.multipose import load_movenet
     from holoscene.detect.objects import MODEL as OBJECT_MODEL
     from holoscene.detect.objects import labels
@@ -94,6 +96,8 @@ def preload(pose: PoseConfig = DEFAULT_POSE, objects: ObjectConfig = DEFAULT_OBJ
     load_model("pose_detection.tflite", pose.num_threads)
     load_model(LANDMARK_MODELS[pose.landmark_model], pose.num_threads)
     load_model(OBJECT_MODEL, objects.num_threads)
+    if objects.coco is not None:
+        load_nanodet(objects.coco.num_threads)
     labels()
 
 
@@ -135,7 +139,7 @@ def detections_from_image(
 
     Returns:
         ``{"image_size": [w, h], "people": [{"format": "mediapipe33", "keypoints": [[x, y, c],
-        ...], "score", "sources", "scores"}], "objects": [{"category", "bbox", "score", "label"}]}``
+        ...], "score", "sources", "scores"}], "objects": [{"category", "bbox", "score", "label", "source"}]}``
         (:func:`person_entry`); people whose
         keypoints all fall outside the image are left out. The lists may be empty (then
         :func:`holoscene.io.parse_detections` reports that there is nothing to fit). With
@@ -149,7 +153,7 @@ def detections_from_image(
     people = [person_entry(scale_person(p, k), w, h) for p in detect_people_rgb(work, pose)]
     people = [p for p in people if any(row[2] > 0 for row in p["keypoints"])]
     boxes = [{"category": b.category, "bbox": [round(v, 2) for v in b.bbox], "score": round(b.score, 4),
-              "label": b.label} for b in (scale_box(b, k, w, h) for b in detect_furniture(work, objects))]
+              "label": b.label, "source": b.source} for b in (scale_box(b, k, w, h) for b in detect_furniture(work, objects))]
     doc = {"image_size": [w, h], "people": people, "objects": boxes}
     if camera:
         from holoscene.detect.vanishing import camera_from_image, detections_entries

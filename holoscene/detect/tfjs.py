@@ -417,6 +417,37 @@ def _range(node: GraphNode, start: torch.Tensor, limit: torch.Tensor, delta: tor
     return torch.arange(start.item(), limit.item(), delta.item(), dtype=torch.float64).to(dtype)
 
 
+def _pad(x: torch.Tensor, paddings: torch.Tensor, value: float = 0.0) -> torch.Tensor:
+    """TF Pad / PadV2 (constant): ``paddings`` (ndim, 2) = (before, after) per axis, first axis first."""
+    pads = torch.as_tensor(paddings).reshape(-1, 2).tolist()
+    flat = [int(v) for before_after in reversed(pads) for v in before_after]  # torch: last axis first
+    return F.pad(x, flat, value=value)
+
+
+def _split_v(node: GraphNode, x: torch.Tensor, sizes: torch.Tensor, axis: torch.Tensor) -> list[torch.Tensor]:
+    """TF SplitV: pieces of ``sizes`` along ``axis`` (one size may be -1: the rest)."""
+    dim = int(axis.reshape(-1)[0]) % x.ndim
+    lengths = _ints(sizes)
+    if lengths.count(-1) > 1:
+        raise GraphModelError(f"{node.name}: SplitV with more than one -1 size")
+    if -1 in lengths:
+        lengths[lengths.index(-1)] = x.shape[dim] - (sum(lengths) + 1)
+    return list(torch.split(x, lengths, dim=dim))
+
+
+def sparse_to_dense(indices: torch.Tensor, shape: torch.Tensor, values: torch.Tensor,
+                    default: torch.Tensor) -> torch.Tensor:
+    """TF SparseToDense: a ``shape`` tensor of ``default`` with ``values`` (scalar or (N,)) at the
+    (N, rank) (or (N,) for rank 1) ``indices``."""
+    dims = _ints(shape)
+    out = torch.full(dims, default.item(), dtype=values.dtype)
+    idx = indices.long().reshape(-1, max(len(dims), 1))
+    vals = values.reshape(-1).expand(len(idx)) if values.numel() == 1 else values.reshape(-1)
+    if len(idx):
+        out[tuple(idx[:, j] for j in range(idx.shape[1]))] = vals
+    return out
+
+
 def _masks(node: GraphNode) -> dict[str, int]:
     return {k: _attr(node, k, 0) for k in ("begin_mask", "end_mask", "ellipsis_mask", "new_axis_mask",
                                           "shrink_axis_mask")}
@@ -482,6 +513,12 @@ OPS: dict[str, Op] = {
     "Min": lambda n, a: _reduce(lambda x, d, k: torch.amin(x, d, keepdim=k), n, a[0], a[1]),
     "Sum": lambda n, a: _reduce(lambda x, d, k: torch.sum(x, d, keepdim=k), n, a[0], a[1]),
     "Mean": lambda n, a: _reduce(lambda x, d, k: torch.mean(x, d, keepdim=k), n, a[0], a[1]),
+    "LeakyRelu": lambda n, a: F.leaky_relu(a[0], _attr(n, "alpha", 0.2)),
+    "Transpose": lambda n, a: a[0].permute(_ints(a[1])),
+    "Pad": lambda n, a: _pad(a[0], a[1]),
+    "PadV2": lambda n, a: _pad(a[0], a[1], float(a[2].item())),
+    "SplitV": lambda n, a: _split_v(n, a[0], a[1], a[2]),
+    "SparseToDense": lambda n, a: sparse_to_dense(a[0], a[1], a[2], a[3]),
     "ResizeBilinear": lambda n, a: resize_bilinear_nhwc(a[0], _ints(a[1]), _attr(n, "align_corners", False),
                                                         _attr(n, "half_pixel_centers", False)),
 }

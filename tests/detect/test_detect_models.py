@@ -77,13 +77,15 @@ def test_grace_hopper_keypoints(grace_hopper):
     assert error_px(person, GRACE_HOPPER, FACE).max() < 20
 
 
-@pytest.mark.parametrize("name", ["coffee", "chelsea", "rocket"])
-def test_no_person_on_photos_without_one(name):
+@pytest.mark.parametrize(("name", "furniture"), [("coffee", {"table"}), ("chelsea", set()), ("rocket", set())])
+def test_no_person_on_photos_without_one(name, furniture):
+    """No person and no furniture on a cat, a rocket and a cup of coffee, but the wooden table
+    the cup stands on (COCO's "dining table": NanoDet scores it 0.49; the SSD sees none)."""
     data = pytest.importorskip("skimage.data")
     image = getattr(data, name)()
     assert detect_people(image) == []
     assert all(b.category is None for b in objects.detect_labelled_boxes(image, ObjectConfig()))
-    assert detect_objects(image) == []
+    assert {b.category for b in detect_objects(image)} <= furniture
 
 
 def test_mirrored_photo_swaps_left_and_right(astronaut):
