@@ -1,4 +1,4 @@
-"""People found in rendered photos: BlazePose alone against BlazePose + MoveNet multipose.
+"""People found in rendered photos: BlazePose alone, BlazePose + MoveNet multipose, and both with NanoDet's person boxes.
 
     python benchmarks/detect_people.py tests/data/rendered out/rendered_heldout \\
         [--tuning-sets 1] [--repeats 5] [--photos] [--json out/detect_people.json]
@@ -41,13 +41,20 @@ from pathlib import Path
 import numpy as np
 
 from holoscene.body.keypoints import INDEX, to_internal
-from holoscene.detect import PoseConfig, detect_people, detections_from_image, load_image
+from holoscene.detect import (
+    FusionConfig,
+    PoseConfig,
+    detect_people,
+    detections_from_image,
+    load_image,
+)
 from holoscene.metrics import iou_2d
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from image_fit import countable, keypoint_box  # the photo-path benchmark's counting rules
 
-DETECTORS = {"BlazePose": PoseConfig(fusion=None), "BlazePose+MoveNet": PoseConfig()}
+DETECTORS = {"BlazePose": PoseConfig(fusion=None), "BlazePose+MoveNet": PoseConfig(fusion=FusionConfig(coco_person=None)),
+             "+NanoDet boxes": PoseConfig()}
 
 
 def truth_boxes(gt: dict) -> list[np.ndarray | None]:

@@ -119,6 +119,25 @@ def test_a_movenet_person_gets_blazepose_on_its_crop():
     assert fuse_people(low, PoseConfig()) == []  # under crop_movenet_score
 
 
+def test_a_person_box_with_a_pose_inside_stands_where_no_one_else_does():
+    """Rule 5: a NanoDet person box whose crop pose lies inside it stands; one whose pose falls
+    outside it, or that lies on a person of rules 1-4, does not."""
+    a, d = _skeleton(100, 50), _skeleton(500, 40, height=150)
+    box_d = np.array([485.0, 30.0, 535.0, 200.0])  # around d's 17 points (x 487-527, y 44-186)
+    inside = _blazepose(d, 0.8)
+    cands = PeopleCandidates(blazepose=(_blazepose(a, 0.97),), movenet=(), crops=(),
+                             boxes=((box_d, 0.45), (np.array([80.0, 40.0, 140.0, 260.0]), 0.7)),
+                             box_crops=(inside, _blazepose(a + 1, 0.9)))
+    people = fuse_people(cands, PoseConfig())
+    assert [p.sources for p in people] == [("blazepose",), ("nanodet", "blazepose-crop")]
+    assert people[1].scores == {"nanodet": 0.45, "blazepose-crop": 0.8}
+    assert people[1].keypoints[COCO_IN_MEDIAPIPE, :2] == pytest.approx(d)
+    outside = PeopleCandidates(blazepose=(), movenet=(), crops=(), boxes=((box_d + [200, 0, 200, 0], 0.45),),
+                               box_crops=(inside,))
+    assert fuse_people(outside, PoseConfig()) == []  # the pose lies beside the box: the cues disagree
+    assert fuse_people(cands, PoseConfig(fusion=FusionConfig(box_inside=1.0, box_iou=0.9)))[1:] == []
+
+
 def test_region_from_movenet_is_upright_around_the_hips_and_holds_the_body():
     xy = _skeleton(300, 100, height=200)
     region = region_from_movenet(_movenet(xy, 0.5), 0.2)
@@ -220,7 +239,8 @@ def score_people(people: list[PersonKeypoints], gt: dict) -> tuple[int, int, int
 
 def test_the_person_cut_by_the_border_is_found_and_the_invented_one_is_not(detectors):
     """Scene 00013: a standing person cut by the top border, 363 px tall, whom BlazePose misses;
-    scene 00017: BlazePose alone adds a person (presence 0.84) inside the seated one."""
+    scene 00017: BlazePose alone adds a person (presence 0.84) inside the seated one, and the
+    standing one half behind him (57 % visible) only NanoDet's person box finds."""
     image, gt = _scene("00013")
     assert score_people(detectors.detect_people(image, PoseConfig(fusion=None)), gt)[1] == 0
     people = detectors.detect_people(image)
@@ -228,7 +248,11 @@ def test_the_person_cut_by_the_border_is_found_and_the_invented_one_is_not(detec
     assert people[0].sources == ("movenet", "blazepose-crop")
     image, gt = _scene("00017")
     assert score_people(detectors.detect_people(image, PoseConfig(fusion=None)), gt)[1:] == (1, 1)
-    assert score_people(detectors.detect_people(image), gt)[1:] == (1, 0)
+    no_boxes = PoseConfig(fusion=FusionConfig(coco_person=None))
+    assert score_people(detectors.detect_people(image, no_boxes), gt)[1:] == (1, 0)
+    people = detectors.detect_people(image)
+    assert score_people(people, gt)[1:] == (2, 0)
+    assert sorted(p.sources for p in people)[-1] == ("nanodet", "blazepose-crop")
 
 
 def test_the_document_carries_each_person_s_detectors_and_parses(detectors):
@@ -238,7 +262,7 @@ def test_the_document_carries_each_person_s_detectors_and_parses(detectors):
     doc = detectors.detections_from_image(image, camera=False)
     assert len(doc["people"]) == 2
     for person in doc["people"]:
-        assert person["sources"][0] in ("blazepose", "movenet") and set(person["scores"]) <= \
-            {"blazepose", "movenet", "blazepose-crop"}
+        assert person["sources"][0] in ("blazepose", "movenet", "nanodet") and set(person["scores"]) <= \
+            {"blazepose", "movenet", "nanodet", "blazepose-crop"}
         assert person["score"] in person["scores"].values()
     assert len(parse_detections(doc).people) == 2

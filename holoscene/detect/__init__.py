@@ -93,6 +93,8 @@ def preload(pose: PoseConfig = DEFAULT_POSE, objects: ObjectConfig = DEFAULT_OBJ
 
     if pose.fusion is not None:
         load_movenet(pose.fusion.movenet.num_threads)
+        if pose.fusion.coco_person is not None:
+            load_nanodet(pose.fusion.coco_person.num_threads)
     load_model("pose_detection.tflite", pose.num_threads)
     load_model(LANDMARK_MODELS[pose.landmark_model], pose.num_threads)
     load_model(OBJECT_MODEL, objects.num_threads)
@@ -150,10 +152,17 @@ def detections_from_image(
     rgb = as_rgb_array(image)
     h, w = rgb.shape[:2]
     work, k = downscale(rgb, max(pose.max_working_side, objects.max_working_side))  # shrink once
-    people = [person_entry(scale_person(p, k), w, h) for p in detect_people_rgb(work, pose)]
+    coco = None  # NanoDet's one run, for the furniture and the people's boxes
+    if objects.coco is not None or (pose.fusion is not None and pose.fusion.coco_person is not None):
+        from holoscene.detect.coco import run_nanodet
+
+        small, _ = downscale(work, min(pose.max_working_side, objects.max_working_side))
+        coco = run_nanodet(small, (objects.coco.num_threads if objects.coco is not None else 2))
+    people = [person_entry(scale_person(p, k), w, h) for p in detect_people_rgb(work, pose, coco)]
     people = [p for p in people if any(row[2] > 0 for row in p["keypoints"])]
     boxes = [{"category": b.category, "bbox": [round(v, 2) for v in b.bbox], "score": round(b.score, 4),
-              "label": b.label, "source": b.source} for b in (scale_box(b, k, w, h) for b in detect_furniture(work, objects))]
+              "label": b.label, "source": b.source}
+             for b in (scale_box(b, k, w, h) for b in detect_furniture(work, objects, coco))]
     doc = {"image_size": [w, h], "people": people, "objects": boxes}
     if camera:
         from holoscene.detect.vanishing import camera_from_image, detections_entries

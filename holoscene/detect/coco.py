@@ -135,34 +135,69 @@ def decode_levels(class_probs: list[np.ndarray], box_logits: list[np.ndarray], s
     return np.concatenate(boxes), np.concatenate(probs)
 
 
-def detect_coco_boxes(image: np.ndarray, config: CocoConfig = CocoConfig()) -> list:
-    """The boxes of ``config.labels`` in a validated (H, W, 3) uint8 RGB image, best first, as
-    :class:`~holoscene.detect.objects.ObjectBox` (label: the COCO name; category: the project's,
-    or None for a label that is not furniture).
+@dataclass(frozen=True)
+class CocoScores:
+    """NanoDet's output on one image, decoded but not thresholded, for several callers (the
+    furniture and the people of one photo share one run).
+
+    Attributes:
+        boxes: (N, 4) x1, y1, x2, y2 image pixels (clipped), one per cell of all strides.
+        probs: (N, 80) class probabilities, :data:`COCO_LABELS` order.
+        image_size: (width, height) of the image the boxes are in.
+    """
+
+    boxes: np.ndarray
+    probs: np.ndarray
+    image_size: tuple[int, int]
+
+    def resized(self, width: int, height: int) -> CocoScores:
+        """The same scores with the boxes in a ``width`` x ``height`` copy of the image."""
+        if (width, height) == tuple(self.image_size):
+            return self
+        kx, ky = width / self.image_size[0], height / self.image_size[1]
+        return CocoScores(self.boxes * [kx, ky, kx, ky], self.probs, (width, height))
+
+
+def run_nanodet(image: np.ndarray, num_threads: int = 2) -> CocoScores:
+    """NanoDet on a validated (H, W, 3) uint8 RGB image.
 
     Raises:
         ModelUnavailableError: the model files are missing or corrupt.
     """
     import torch
 
-    from holoscene.detect.objects import ObjectBox
-
     h, w = image.shape[:2]
-    if min(h, w) < 2:
-        return []
     tensor, matrix = input_tensor(image)
-    outs = load_nanodet(config.num_threads).run({"input_1": torch.from_numpy(tensor)},
-                                                [*CLASS_OUTPUTS, *BOX_OUTPUTS])
+    outs = load_nanodet(num_threads).run({"input_1": torch.from_numpy(tensor)}, [*CLASS_OUTPUTS, *BOX_OUTPUTS])
     boxes, probs = decode_levels([o[0].numpy() for o in outs[:3]], [o[0].numpy() for o in outs[3:]])
     boxes = boxes * [matrix[0, 0], matrix[1, 1], matrix[0, 0], matrix[1, 1]] + [matrix[0, 2], matrix[1, 2]] * 2
-    boxes = np.clip(boxes, 0, [w, h, w, h])
+    return CocoScores(np.clip(boxes, 0, [w, h, w, h]), probs, (w, h))
+
+
+def coco_boxes(scores: CocoScores, config: CocoConfig) -> list:
+    """The boxes of ``config.labels`` in one image's :class:`CocoScores`, best first, as
+    :class:`~holoscene.detect.objects.ObjectBox` (label: the COCO name; category: the project's,
+    or None for a label that is not furniture; source "nanodet-coco")."""
+    from holoscene.detect.objects import ObjectBox
+
     found = []
     for label in config.labels:
         c = COCO_LABELS.index(label)
-        idx = np.flatnonzero(probs[:, c] >= config.min_score)
-        for i in nms(boxes[idx], probs[idx, c], config.nms_iou, config.max_objects):
-            x1, y1, x2, y2 = (float(v) for v in boxes[idx[i]])
+        idx = np.flatnonzero(scores.probs[:, c] >= config.min_score)
+        for i in nms(scores.boxes[idx], scores.probs[idx, c], config.nms_iou, config.max_objects):
+            x1, y1, x2, y2 = (float(v) for v in scores.boxes[idx[i]])
             if x2 - x1 >= 1 and y2 - y1 >= 1:
-                found.append(ObjectBox(COCO_TO_CATEGORY.get(label), (x1, y1, x2, y2), float(probs[idx[i], c]), label,
-                                       "nanodet-coco"))
+                found.append(ObjectBox(COCO_TO_CATEGORY.get(label), (x1, y1, x2, y2), float(scores.probs[idx[i], c]),
+                                       label, "nanodet-coco"))
     return sorted(found, key=lambda b: -b.score)
+
+
+def detect_coco_boxes(image: np.ndarray, config: CocoConfig = CocoConfig()) -> list:
+    """:func:`coco_boxes` of :func:`run_nanodet` on a validated (H, W, 3) uint8 RGB image.
+
+    Raises:
+        ModelUnavailableError: the model files are missing or corrupt.
+    """
+    if min(image.shape[:2]) < 2:
+        return []
+    return coco_boxes(run_nanodet(image, config.num_threads), config)

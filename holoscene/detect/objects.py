@@ -1,11 +1,11 @@
 """Furniture boxes: MediaPipe Objectron's SSD MobileNetV2 (Open Images V4 labels) and NanoDet-m
 (COCO-80, :mod:`holoscene.detect.coco`), merged per piece (:func:`merge_boxes`).
 
-The model (``object_detection_ssd_mobilenetv2_oidv4_fp16.tflite``, 300 x 300 input stretched
+The SSD (``object_detection_ssd_mobilenetv2_oidv4_fp16.tflite``, 300 x 300 input stretched
 from the whole image, values in [-1, 1]) scores 1,917 anchors over 24 classes (index 0 is the
-background "???"); of the project's categories it covers chair, table and desk (no sofa, bed or
-cabinet; NanoDet adds sofa and bed). Boxes are decoded TF-object-detection style ((y, x, h, w) regressions, scales 10/10/5/5,
-exponential sizes) and suppressed per label with greedy NMS. Pre- and post-processing are
+background "???"); of the project's categories it covers chair, table and desk (NanoDet adds
+sofa and bed; neither knows cabinets). Boxes are decoded TF-object-detection style ((y, x, h, w)
+regressions, scales 10/10/5/5, exponential sizes) and suppressed per label with greedy NMS. Pre- and post-processing are
 written here from the parameters of MediaPipe's ``object_detection_oid_v4`` graph.
 """
 
@@ -16,11 +16,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from holoscene.detect.coco import CocoConfig
+from holoscene.detect.coco import CocoConfig, CocoScores, coco_boxes, run_nanodet
 from holoscene.detect.crop import downscale, stretch_matrix, warp
 from holoscene.detect.models import model_path
 from holoscene.detect.runtime import load_model
-from holoscene.detect.ssd import AnchorSpec, BoxCoding, decode_boxes, iou_one_to_many, nms, sigmoid, ssd_anchors
+from holoscene.detect.ssd import (
+    AnchorSpec,
+    BoxCoding,
+    decode_boxes,
+    iou_one_to_many,
+    nms,
+    sigmoid,
+    ssd_anchors,
+)
 
 INPUT_SIZE = 300
 MODEL = "object_detection_ssd_mobilenetv2_oidv4_fp16.tflite"
@@ -157,15 +165,16 @@ def merge_boxes(boxes: list[ObjectBox], same_iou: float, other_iou: float) -> li
     return kept
 
 
-def detect_furniture(image: np.ndarray, config: ObjectConfig) -> list[ObjectBox]:
+def detect_furniture(image: np.ndarray, config: ObjectConfig, coco: CocoScores | None = None) -> list[ObjectBox]:
     """The boxes whose label maps to one of the project's :data:`CATEGORIES`, best first: the
-    SSD's and, with ``config.coco``, NanoDet's, merged (:func:`merge_boxes`)."""
+    SSD's and, with ``config.coco``, NanoDet's, merged (:func:`merge_boxes`). ``coco``: NanoDet's
+    scores of this image when the caller has them already (one run serves the people too)."""
     found = [b for b in detect_labelled_boxes(image, config) if b.category is not None]
     if config.coco is None:
         return found
-    from holoscene.detect.coco import detect_coco_boxes
-
-    small, k = downscale(image, config.max_working_side)
     h, w = image.shape[:2]
-    coco = [scale_box(b, k, w, h) for b in detect_coco_boxes(small, config.coco) if b.category is not None]
-    return merge_boxes(found + coco, config.same_iou, config.other_iou)
+    if coco is None:
+        small, _ = downscale(image, config.max_working_side)
+        coco = run_nanodet(small, config.coco.num_threads)
+    boxes = [b for b in coco_boxes(coco.resized(w, h), config.coco) if b.category is not None]
+    return merge_boxes(found + boxes, config.same_iou, config.other_iou)

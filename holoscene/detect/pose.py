@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from holoscene.detect.coco import CocoConfig, CocoScores, coco_boxes, run_nanodet
 from holoscene.detect.crop import (
     apply_matrix,
     downscale,
@@ -77,7 +78,14 @@ class FusionConfig:
        when that finds a pose (presence >= ``PoseConfig.min_presence_score``) whose keypoints
        agree with MoveNet's (``match_distance``), the person stands with BlazePose's 33 keypoints;
     4. otherwise it stands with MoveNet's 17 keypoints alone when its score is
-       ``alone_movenet_score`` or more.
+       ``alone_movenet_score`` or more;
+    5. a NanoDet (COCO) person box of score ``coco_person.min_score`` or more where no person of
+       1-4 stands (keypoint-box IoU over ``box_iou``) gets BlazePose's landmark model on an
+       upright square crop around it (``box_crop_scale`` x its longer side); the person stands
+       when that finds a pose whose keypoint box lies ``box_inside`` inside the box and overlaps
+       it by ``box_iou`` or more: the people cut by the border or half hidden, whom neither
+       BlazePose's detector nor MoveNet saw (on the 24 committed renders 21 -> 23 of 28 found,
+       no false person more; box score 0.2-0.3 tie there, 0.4 finds one fewer).
 
     The defaults were chosen on the 24 committed rendered scenes (tests/data/rendered: 21 of 28
     people found, 1 false person, against BlazePose alone's 10 and 2; many settings tie there).
@@ -90,6 +98,8 @@ class FusionConfig:
         movenet: MoveNet's own settings (its ``min_score`` bounds every score here from below).
         match_iou, match_distance: the agreement tests of 1 and 3 (IoU; fraction of the side).
         min_keypoint_score: a MoveNet keypoint counts (boxes, agreement, crops) from this score.
+        coco_person: NanoDet's person boxes of rule 5 (its ``labels``: "person"), None: off.
+        box_iou, box_inside, box_crop_scale: rule 5's tests and crop (see above).
     """
 
     movenet: MultiposeConfig = field(default_factory=MultiposeConfig)
@@ -100,12 +110,18 @@ class FusionConfig:
     crop_movenet_score: float = 0.2
     alone_movenet_score: float = 0.5
     min_keypoint_score: float = 0.2
+    coco_person: CocoConfig | None = field(default_factory=lambda: CocoConfig(min_score=0.3, labels=("person",)))
+    box_iou: float = 0.3
+    box_inside: float = 0.7
+    box_crop_scale: float = 1.25
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, float) and not 0.0 <= v <= 1.0:
+            if isinstance(v, float) and f.name != "box_crop_scale" and not 0.0 <= v <= 1.0:
                 raise ValueError(f"{f.name} must be in [0, 1], got {v}")
+        if not 0.5 <= self.box_crop_scale <= 4.0:
+            raise ValueError(f"box_crop_scale must be in [0.5, 4], got {self.box_crop_scale}")
 
 
 @dataclass(frozen=True)
@@ -178,8 +194,10 @@ class PersonKeypoints:
             with MoveNet's keypoints alone has its 17 COCO points in their MediaPipe rows and
             confidence 0 in the 16 others.
         sources: the detectors that found the person: "blazepose" (on the whole image),
-            "movenet", "blazepose-crop" (BlazePose on a crop around MoveNet's person).
-        scores: each source's score in [0, 1] (BlazePose: pose presence; MoveNet: person score).
+            "movenet", "nanodet" (a COCO person box), "blazepose-crop" (BlazePose on a crop
+            around MoveNet's person or NanoDet's box).
+        scores: each source's score in [0, 1] (BlazePose: pose presence; MoveNet and NanoDet:
+            person score).
     """
 
     keypoints: np.ndarray
@@ -288,15 +306,16 @@ def scale_person(person: PersonKeypoints, k: float) -> PersonKeypoints:
     return dataclasses.replace(person, keypoints=kps, region=region)
 
 
-def detect_people_rgb(image: np.ndarray, config: PoseConfig) -> list[PersonKeypoints]:
+def detect_people_rgb(image: np.ndarray, config: PoseConfig, coco: CocoScores | None = None) -> list[PersonKeypoints]:
     """People in a validated (H, W, 3) uint8 image, best first: BlazePose's (both stages,
-    duplicates removed) and, with ``config.fusion``, decided together with MoveNet multipose
-    (:class:`FusionConfig`)."""
+    duplicates removed) and, with ``config.fusion``, decided together with MoveNet multipose and
+    NanoDet's person boxes (:class:`FusionConfig`). ``coco``: NanoDet's scores of this image when
+    the caller has them already."""
     small, k = downscale(image, config.max_working_side)
     if config.fusion is None:
         people = _detect_people_small(small, config)
     else:
-        people = fuse_people(gather_candidates(small, config), config)
+        people = fuse_people(gather_candidates(small, config, coco), config)
     return [scale_person(p, k) for p in people]
 
 
@@ -330,11 +349,16 @@ class PeopleCandidates:
         crops: for each MoveNet person, BlazePose on a crop around it, or None (not agreeing with
             MoveNet's keypoints, no pose found, or not tried: the person agreed with a BlazePose
             person or its score was under ``crop_movenet_score``).
+        boxes: NanoDet's person boxes (x1, y1, x2, y2 px) and scores, best first.
+        box_crops: for each box, BlazePose on a crop around it, or None (no pose found, or not
+            tried: a person of rules 1-4 stands there).
     """
 
     blazepose: tuple[PersonKeypoints, ...]
     movenet: tuple[MovenetPerson, ...]
     crops: tuple[PersonKeypoints | None, ...]
+    boxes: tuple[tuple[np.ndarray, float], ...] = ()
+    box_crops: tuple[PersonKeypoints | None, ...] = ()
 
 
 def movenet_keypoint_box(person: MovenetPerson, min_score: float) -> np.ndarray:
@@ -426,9 +450,29 @@ def crop_person(image: np.ndarray, move: MovenetPerson, config: PoseConfig) -> P
     return person
 
 
-def gather_candidates(image: np.ndarray, config: PoseConfig) -> PeopleCandidates:
+def region_from_box(box: np.ndarray, scale: float, score: float) -> PoseRegion:
+    """An upright BlazePose ROI around a person box (x1, y1, x2, y2 px): its centre, side
+    ``scale`` x its longer side."""
+    x1, y1, x2, y2 = (float(v) for v in box)
+    return PoseRegion(center=np.array([(x1 + x2) / 2, (y1 + y2) / 2]), side=scale * max(x2 - x1, y2 - y1),
+                      angle=0.0, score=score)
+
+
+def box_agrees(person: PersonKeypoints, box: np.ndarray, fusion: FusionConfig) -> bool:
+    """Rule 5's test: the person's keypoint box (visibility >= 0.5) lies ``box_inside`` inside
+    ``box`` and overlaps it by IoU ``box_iou`` or more."""
+    kb = blazepose_keypoint_box(person)
+    ix = max(0.0, min(kb[2], box[2]) - max(kb[0], box[0]))
+    iy = max(0.0, min(kb[3], box[3]) - max(kb[1], box[1]))
+    inside = ix * iy / max((kb[2] - kb[0]) * (kb[3] - kb[1]), 1e-9)
+    return inside >= fusion.box_inside and float(iou_one_to_many(kb, np.asarray(box)[None])[0]) >= fusion.box_iou
+
+
+def gather_candidates(image: np.ndarray, config: PoseConfig, coco: CocoScores | None = None) -> PeopleCandidates:
     """Run BlazePose and MoveNet on an (H, W, 3) uint8 image, and BlazePose on a crop around
-    each MoveNet person of score >= ``crop_movenet_score`` that no BlazePose person agrees with.
+    each MoveNet person of score >= ``crop_movenet_score`` that no BlazePose person agrees with;
+    with ``fusion.coco_person``, NanoDet's person boxes (from ``coco``, or a run of its own) and
+    BlazePose on a crop around each box where rules 1-4 keep nobody.
 
     Raises:
         ModelUnavailableError: a model or the runtime is missing.
@@ -438,7 +482,21 @@ def gather_candidates(image: np.ndarray, config: PoseConfig) -> PeopleCandidates
     move = tuple(detect_multipose(image, fusion.movenet))
     crops = tuple(crop_person(image, m, config) if pair is None and m.score >= fusion.crop_movenet_score else None
                   for m, pair in zip(move, _matches(blaze, move, fusion)))
-    return PeopleCandidates(blaze, move, crops)
+    cands = PeopleCandidates(blaze, move, crops)
+    if fusion.coco_person is None:
+        return cands
+    h, w = image.shape[:2]
+    coco = run_nanodet(image, fusion.coco_person.num_threads) if coco is None else coco.resized(w, h)
+    boxes = tuple((np.array(b.bbox), b.score) for b in coco_boxes(coco, fusion.coco_person) if b.label == "person")
+    standing = [blazepose_keypoint_box(p, 0.3) for p in _standing(cands, fusion)]
+    box_crops = []
+    for box, score in boxes:
+        if standing and float(np.max(iou_one_to_many(box, np.array(standing)))) > fusion.box_iou:
+            box_crops.append(None)
+            continue
+        person = landmarks_in_region(image, region_from_box(box, fusion.box_crop_scale, score), config)
+        box_crops.append(person)
+    return dataclasses.replace(cands, boxes=boxes, box_crops=tuple(box_crops))
 
 
 def movenet_as_mediapipe(person: MovenetPerson, min_score: float) -> PersonKeypoints:
@@ -458,6 +516,31 @@ def fuse_people(cands: PeopleCandidates, config: PoseConfig) -> list[PersonKeypo
     """The people who stand (rules of :class:`FusionConfig`), by best score first, at most
     ``config.max_people``; a person overlapping a kept one by ``duplicate_iou`` is dropped."""
     fusion = config.fusion or FusionConfig()
+    out = _standing(cands, fusion)
+    standing = [blazepose_keypoint_box(p, 0.3) for p in out]
+    for (box, score), crop in zip(cands.boxes, cands.box_crops):
+        if crop is None or (standing and float(np.max(iou_one_to_many(box, np.array(standing)))) > fusion.box_iou):
+            continue
+        if box_agrees(crop, box, fusion):
+            out.append(dataclasses.replace(crop, sources=("nanodet", "blazepose-crop"),
+                                           scores={"nanodet": score, "blazepose-crop": crop.score}))
+    out.sort(key=lambda p: -max(p.scores.values(), default=p.score))
+    kept: list[PersonKeypoints] = []
+    for p in out:
+        box = blazepose_keypoint_box(p, 0.3)
+        if kept and np.max(iou_one_to_many(box, np.array([blazepose_keypoint_box(q, 0.3) for q in kept]))) > \
+                config.duplicate_iou:
+            continue
+        kept.append(p)
+        if len(kept) == config.max_people:
+            break
+    log.debug("people: %d BlazePose, %d MoveNet, %d person boxes -> %d", len(cands.blazepose), len(cands.movenet),
+              len(cands.boxes), len(kept))
+    return kept
+
+
+def _standing(cands: PeopleCandidates, fusion: FusionConfig) -> list[PersonKeypoints]:
+    """The people of rules 1-4 of :class:`FusionConfig` (unsorted, duplicates not yet removed)."""
     pairs = _matches(cands.blazepose, cands.movenet, fusion)
     out: list[PersonKeypoints] = []
     for m, pair, crop in zip(cands.movenet, pairs, cands.crops):
@@ -475,15 +558,4 @@ def fuse_people(cands: PeopleCandidates, config: PoseConfig) -> list[PersonKeypo
     for i, b in enumerate(cands.blazepose):
         if i not in paired and b.score >= fusion.alone_blazepose_score:
             out.append(b)
-    out.sort(key=lambda p: -max(p.scores.values(), default=p.score))
-    kept: list[PersonKeypoints] = []
-    for p in out:
-        box = blazepose_keypoint_box(p, 0.3)
-        if kept and np.max(iou_one_to_many(box, np.array([blazepose_keypoint_box(q, 0.3) for q in kept]))) > \
-                config.duplicate_iou:
-            continue
-        kept.append(p)
-        if len(kept) == config.max_people:
-            break
-    log.debug("people: %d BlazePose, %d MoveNet -> %d", len(cands.blazepose), len(cands.movenet), len(kept))
-    return kept
+    return out

@@ -1,7 +1,7 @@
 """A seat under a sitting person that no detection gives.
 
 A person who sits rests on something, and the furniture under a sitter is the piece a detector
-misses most: the body hides it, and the built-in detector knows no sofa or bed at all. Without
+misses most: the body hides it, and the built-in detectors find few sofas and beds. Without
 it the physics check can only find a body sitting on air (training scenes 1 and 19 of
 ``benchmarks/scene_fit.py``: the chair's box dropped, the body 190-340 mm off balance).
 
