@@ -40,8 +40,23 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc))
-    print(f"{len(doc['people'])} people, {len(doc['objects'])} objects -> {out}")
+    print(detect_summary(doc) + f" -> {out}")
     return 0
+
+
+def detect_summary(doc: dict) -> str:
+    """One line of what ``holoscene detect`` found and where each estimate came from."""
+    import math
+
+    people = ", ".join(f"{'+'.join(p['sources'])} {p['score']:.2f}" for p in doc["people"])
+    objects = ", ".join(f"{o['category']} ({o.get('source', 'given')} {o['score']:.2f})" for o in doc["objects"])
+    tilt = doc.get("camera_tilt")
+    camera = (f"camera pitch {math.degrees(tilt['pitch']):.1f} deg, roll {math.degrees(tilt['roll']):.1f} deg "
+              f"from the {tilt.get('source', 'given')}" if tilt else "camera tilt: none seen (the fit estimates it)")
+    if doc.get("camera"):
+        camera += f", focal {doc['camera']['fx']:.0f} px from the {doc['camera'].get('source', 'given')}"
+    return (f"{len(doc['people'])} person(s) ({people or '-'}); {len(doc['objects'])} object(s) ({objects or '-'}); "
+            f"{camera}")
 
 
 _SMPLX_HELP = ("an SMPL-X .npz model file of your own (licence: smpl-x.is.tue.mpg.de; "

@@ -233,6 +233,9 @@ def test_cli_detect_writes_a_detections_file(tmp_path, astronaut, capsys):
     assert main(["detect", "--image", str(src), "--out", str(tmp_path / "d" / "det.json")]) == 0
     doc = json.loads((tmp_path / "d" / "det.json").read_text())
     assert len(parse_detections(doc).people) == 1
+    line = capsys.readouterr().out  # what was found and by which detectors
+    assert line.startswith("1 person(s) (blazepose+movenet ") and str(tmp_path / "d" / "det.json") in line
+    assert ("from the lines" in line) == ("camera_tilt" in doc)
     bad = tmp_path / "bad.jpg"
     bad.write_bytes(b"GIF89a broken")
     assert main(["detect", "--image", str(bad), "--out", str(tmp_path / "x.json")]) == 2
