@@ -44,7 +44,7 @@ from holoscene.body.model import (
     root_up,
     standing_rest,
 )
-from holoscene.camera import Intrinsics, world_from_cam
+from holoscene.camera import Intrinsics, project, world_from_cam
 from holoscene.errors import FitError
 from holoscene.fit_body import (
     BodyFitConfig,
@@ -189,6 +189,18 @@ class JointFitConfig:
     #: axis across the ray lifts the farther of two feet set apart along the ray, and the check's
     #: support polygon took one foot (training seeds 6 and 18: 12 and 9 mm up). None: off
     both_feet_high_m: float | None = 0.007
+    #: ... and, feet further apart in height than that split covers, first the legs turned so
+    #: that both feet rest at one height (:func:`_level_feet`), the keypoints' projections held
+    #: by ``level_feet_hold`` per px^2 (training 0-79: it acts on 29, 53 and 74; 53, 14 mm
+    #: uneven and 91 mm off balance, passes; 2D error 3.53 -> 3.57 px)
+    level_feet: bool = True
+    level_feet_hold: float = 1.0
+    #: ... and a body whose lowest sole point already lies within ``floor_tolerance_m`` under the
+    #: floor and ``support_target_m`` over it (both feet within ``both_feet_high_m``) is not
+    #: rescaled at all: lifting it those 2-4 mm took the toes out of the check's 10 mm contact
+    #: band and its centre of mass out of the polygon (training seeds 60, 62, 74: 1-24 mm off
+    #: balance, all three pass without the lift). False: the rescale always runs
+    settle_dead_band: bool = True
     #: ... after a last body step of this many L-BFGS iterations (the physics terms converge
     #: slower than the alternation's short steps)
     settle_iterations: int = 60
@@ -807,11 +819,25 @@ def _ankle_rows(model: BodyModel) -> list[int]:
     return rows or [i for i, n in enumerate(names) if n.startswith("foot")]
 
 
-def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iterations: int = 30) -> float:
+def _leg_rows(model: BodyModel) -> list[int]:
+    """The rows of ``body_pose`` of both legs: SMPL-X's hips, knees and ankles, Anny's
+    ``upperleg01``, ``lowerleg01`` and ``foot`` bones."""
+    names = [n.lower() for n in model.free_bones]
+    rows = [i for i, n in enumerate(names) if any(k in n for k in ("hip", "knee", "ankle"))]
+    return rows or [i for i, n in enumerate(names) if n.startswith(("upperleg01", "lowerleg01", "foot"))]
+
+
+def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iterations: int = 30,
+                rows: list[int] | None = None, floor_y: float | None = None,
+                hold: tuple[Intrinsics, float] | None = None) -> float:
     """Turn the ankles alone (the rest of the body fixed) so that the soles lie flat on the
     floor: L-BFGS on the ankle rotations against the support terms (``sole_flat``,
-    ``foot_support``, ``below_floor``) and the ankles' joint limits. Returns the final objective."""
-    rows = _ankle_rows(body.model)
+    ``foot_support``, ``below_floor``) and the ankles' joint limits. Returns the final objective.
+
+    ``rows`` other ``body_pose`` rows to turn instead (e.g. :func:`_leg_rows`); ``floor_y`` another
+    floor height (world, m); ``hold`` = (intrinsics, weight per px^2): the keypoints' projections
+    kept where they were, so that the turn stays within the image's evidence."""
+    rows = _ankle_rows(body.model) if rows is None else rows
     on = body.subset_foot >= 0
     if not rows or not bool(on.any()):
         return 0.0
@@ -820,13 +846,17 @@ def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iteratio
     p = body.params.detach()
     ankles = p.body_pose[0, rows].clone().requires_grad_(True)
     lower, upper = body.model.pose_lower[rows], body.model.pose_upper[rows]
-    floor = float(state.floor_y)
+    floor = float(state.floor_y) if floor_y is None else floor_y
     opt = torch.optim.LBFGS([ankles], lr=1.0, max_iter=iterations, line_search_fn="strong_wolfe")
+    if hold is not None:
+        with torch.no_grad():
+            held = project(body.model(p).keypoints[0], hold[0])
 
     def objective() -> torch.Tensor:
         pose = p.body_pose.clone()
         pose[0, rows] = ankles
-        verts = body.model(p.with_(body_pose=pose), vertex_ids=ids).vertices[0] @ body.rot.T
+        out = body.model(p.with_(body_pose=pose), vertex_ids=ids)
+        verts = out.vertices[0] @ body.rot.T
         h = verts[:, 1] - floor
         loss = config.below_floor * LP.below_surface(h, config.floor_tolerance_m)
         loss = loss + config.foot_support * sum(LP.support_gap(h[foot == k], config.support_target_m)
@@ -834,6 +864,8 @@ def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iteratio
         if bool(flat.any()):
             loss = loss + config.foot_support * LP.flat_on_surface(
                 h[flat], bottom[flat], config.support_target_m + config.sole_flat_slack_m)
+        if hold is not None:
+            loss = loss + hold[1] * ((project(out.keypoints[0], hold[0]) - held) ** 2).sum(dim=1).mean()
         return loss + 1e3 * ((torch.relu(ankles - upper) + torch.relu(lower - ankles)) ** 2).sum()
 
     def closure() -> torch.Tensor:
@@ -852,6 +884,26 @@ def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iteratio
     return final
 
 
+def _level_feet(body: _Body, state: SceneState, config: JointFitConfig, intr: Intrinsics) -> float:
+    """Bring a standing body's two feet to one height when they are further apart in height than
+    the last rescale's split covers (``both_feet_high_m`` + ``floor_tolerance_m``): the legs'
+    hips, knees and ankles turned (:func:`_plant_feet` with :func:`_leg_rows`) so that both soles
+    rest on a floor at the higher foot's lowest point, the keypoints' projections held
+    (``level_feet_hold`` per px^2). The lean across the camera ray lifts the farther of two feet
+    set apart along the ray (training seeds 53, 59, 74: 14-21 mm), and the check's support polygon
+    then holds one heel. Returns the spread (m) before, 0 when nothing was done."""
+    floor = float(state.floor_y)
+    lows = _feet_lowest(body, floor)
+    spread = abs(lows[0] - lows[1])
+    if not math.isfinite(spread) or spread <= config.both_feet_high_m + config.floor_tolerance_m:
+        return 0.0
+    _plant_feet(body, state, config, rows=_leg_rows(body.model), floor_y=floor + max(lows),
+                hold=(intr, config.level_feet_hold))
+    logger.debug("stage II: feet levelled, %.1f mm apart in height -> %.1f mm", 1e3 * spread,
+                 1e3 * abs(_feet_lowest(body, floor)[0] - _feet_lowest(body, floor)[1]))
+    return spread
+
+
 def _rotvec(matrix: torch.Tensor) -> torch.Tensor:
     """(3, 3) rotation -> (3,) rotation vector."""
     from scipy.spatial.transform import Rotation
@@ -867,6 +919,17 @@ def both_feet_target(feet_lowest_m: tuple[float, float], target_m: float, high_m
     camera keeps the difference between its feet, so this splits it between them."""
     spread = abs(feet_lowest_m[0] - feet_lowest_m[1])
     return max(-below_m, min(target_m, high_m - spread))
+
+
+def settle_needed(feet_lowest_m: tuple[float, float], target_m: float, config: JointFitConfig) -> bool:
+    """Whether the last rescale moves a standing body whose feet's lowest points are
+    ``feet_lowest_m`` over the floor (m) to put the lowest at ``target_m``: not when
+    ``config.settle_dead_band`` and the lowest already lies between ``floor_tolerance_m`` under
+    the floor and ``target_m`` over it, the other within ``both_feet_high_m`` over it."""
+    lo, hi = min(feet_lowest_m), max(feet_lowest_m)
+    high = config.both_feet_high_m if config.both_feet_high_m is not None else config.support_target_m
+    resting = -config.floor_tolerance_m <= lo <= target_m and hi <= high
+    return not (config.settle_dead_band and resting)
 
 
 def _feet_lowest(body: _Body, floor_y: float) -> tuple[float, float]:
@@ -1239,13 +1302,16 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
             if depth > best[0]:
                 best = (depth, b.params, lean_deg)
         _, b.params, lean_deg = best  # the pass that left the centre of mass deepest inside
+        if config.level_feet and config.both_feet_high_m is not None:
+            _level_feet(b, state, config, intr)
         body_s += time.perf_counter() - t
     if b is not None and config.settle and b.support == "feet":
         target = config.support_target_m
+        lows = _feet_lowest(b, float(state.floor_y))
         if config.both_feet_high_m is not None:
-            target = both_feet_target(_feet_lowest(b, float(state.floor_y)), target, config.both_feet_high_m,
-                                      config.floor_tolerance_m)
-        settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=target, passes=2)
+            target = both_feet_target(lows, target, config.both_feet_high_m, config.floor_tolerance_m)
+        if settle_needed(lows, target, config):
+            settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=target, passes=2)
     t = time.perf_counter()
     room = _make_room(b, state, intr, config, seat_object if b is not None and b.support == "seat" else None)
     scene_s += time.perf_counter() - t

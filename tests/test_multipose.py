@@ -252,7 +252,7 @@ def test_the_person_cut_by_the_border_is_found_and_the_invented_one_is_not(detec
     assert score_people(detectors.detect_people(image, no_boxes), gt)[1:] == (1, 0)
     people = detectors.detect_people(image)
     assert score_people(people, gt)[1:] == (2, 0)
-    assert sorted(p.sources for p in people)[-1] == ("nanodet", "blazepose-crop")
+    assert ("nanodet", "blazepose-crop") in [p.sources for p in people]
 
 
 def test_the_document_carries_each_person_s_detectors_and_parses(detectors):

@@ -7,8 +7,7 @@ import math
 
 import numpy as np
 import pytest
-
-from detect_helpers import darknet_photo, furniture_scene
+from detect_helpers import darknet_photo
 
 from holoscene.detect import coco
 from holoscene.detect.objects import ObjectBox, merge_boxes

@@ -1,5 +1,6 @@
 import math
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -450,6 +451,62 @@ def test_plant_feet_turns_the_ankles_alone_until_the_soles_lie_flat(anny_body):
     changed = (body.params.body_pose[0] - pose[0]).abs().sum(dim=1) > 0
     assert set(torch.nonzero(changed).squeeze(1).tolist()) <= set(rows)
     assert torch.equal(body.params.global_orient, params.global_orient)
+
+
+def test_level_feet_brings_a_raised_foot_down_to_the_other_with_the_legs_alone(anny_body):
+    from holoscene.body.model import standing_rest
+    from holoscene.camera import project
+    from holoscene.fit_joint import _feet_lowest, _leg_rows, _level_feet, _make_body
+
+    model = anny_body
+    rows = _leg_rows(model)
+    assert sorted(model.free_bones[r] for r in rows) == sorted(
+        f"{b}.{s}" for b in ("upperleg01", "lowerleg01", "foot") for s in "LR")
+    params = standing_rest(model, torch.zeros(model.num_shape))
+    up = torch.as_tensor(root_up(model, params), dtype=torch.float32)
+    rot = _rotation_taking(up, torch.tensor([0.0, 1.0, 0.0]))
+    pose = params.body_pose.clone()  # the left leg bent (hip 20, knee 40 degrees): its foot 14 mm up
+    pose[0, model.free_bones.index("upperleg01.L"), 0] -= math.radians(20)
+    pose[0, model.free_bones.index("lowerleg01.L"), 0] += math.radians(40)
+    config = JointFitConfig()
+    body = _make_body(model, params.with_(body_pose=pose), None, rot, config)
+    body.params = body.params.with_(transl=body.params.transl + rot.T @ torch.tensor([0.0, 0.0, -3.5]))
+    floor = min(_feet_lowest(body, 0.0))
+    state = SimpleNamespace(floor_y=torch.tensor(floor))
+    before = _feet_lowest(body, floor)
+    assert 0.012 < abs(before[0] - before[1]) < 0.05  # the left foot 1-5 cm up
+    intr = Intrinsics(fx=900.0, fy=900.0, cx=320.0, cy=240.0, width=640, height=480)
+    with torch.no_grad():
+        uv0 = project(model(body.params).keypoints[0], intr)
+    spread = _level_feet(body, state, config, intr)
+    after = _feet_lowest(body, floor)
+    assert spread == pytest.approx(abs(before[0] - before[1]))
+    assert abs(after[0] - after[1]) < 0.004  # within the last rescale's split
+    with torch.no_grad():
+        moved = (project(model(body.params).keypoints[0], intr) - uv0).norm(dim=1)
+    # the image evidence held: the drop itself is 4 px at the feet; the bent knee and toes move
+    # up to 9 px (without the hold, 0 per px^2: 30 px)
+    assert float(moved.max()) < 10.0
+    free = _make_body(model, params.with_(body_pose=pose), None, rot, config)
+    free.params = free.params.with_(transl=free.params.transl + rot.T @ torch.tensor([0.0, 0.0, -3.5]))
+    _level_feet(free, state, replace(config, level_feet_hold=0.0), intr)
+    with torch.no_grad():
+        assert float((project(model(free.params).keypoints[0], intr) - uv0).norm(dim=1).max()) > 20.0
+    changed = (body.params.body_pose[0] - pose[0]).abs().sum(dim=1) > 0
+    assert set(torch.nonzero(changed).squeeze(1).tolist()) <= set(rows)
+    level = _level_feet(body, state, config, intr)  # already level: nothing to do
+    assert level == 0.0
+
+
+def test_settle_leaves_a_body_resting_within_the_floor_tolerance():
+    from holoscene.fit_joint import settle_needed
+
+    config = JointFitConfig()  # tolerance 3 mm under, target 2 mm over, the other foot 7 mm
+    assert not settle_needed((-0.0016, 0.004), 0.002, config)  # resting: left where it is
+    assert settle_needed((-0.0045, 0.004), 0.002, config)  # too deep
+    assert settle_needed((0.003, 0.004), 0.002, config)  # floating
+    assert settle_needed((0.0, 0.009), 0.002, config)  # the other foot out of the split
+    assert settle_needed((-0.0016, 0.004), 0.002, replace(config, settle_dead_band=False))
 
 
 def _rotation_taking(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
