@@ -5,8 +5,9 @@ The SSD (``object_detection_ssd_mobilenetv2_oidv4_fp16.tflite``, 300 x 300 input
 from the whole image, values in [-1, 1]) scores 1,917 anchors over 24 classes (index 0 is the
 background "???"); of the project's categories it covers chair, table and desk (NanoDet adds
 sofa and bed; neither knows cabinets). Boxes are decoded TF-object-detection style ((y, x, h, w)
-regressions, scales 10/10/5/5, exponential sizes) and suppressed per label with greedy NMS. Pre- and post-processing are
-written here from the parameters of MediaPipe's ``object_detection_oid_v4`` graph.
+regressions, scales 10/10/5/5, exponential sizes) and suppressed per label with greedy NMS. Pre-
+and post-processing are written here from the parameters of MediaPipe's ``object_detection_oid_v4``
+graph.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from holoscene.detect.coco import CocoConfig, CocoScores, coco_boxes, run_nanodet
+from holoscene.detect.coco import COCO_TO_CATEGORY, CocoConfig, CocoScores, coco_boxes, run_nanodet
 from holoscene.detect.crop import downscale, stretch_matrix, warp
 from holoscene.detect.models import model_path
 from holoscene.detect.runtime import load_model
@@ -41,7 +42,7 @@ CODING = BoxCoding(scale=(10.0, 10.0, 5.0, 5.0), yx_order=True, exp_size=True)
 #: Open Images label -> the project's object category (labels not listed are not furniture).
 OID_TO_CATEGORY: dict[str, str] = {"Chair": "chair", "Table": "table", "Desk": "desk"}
 #: The project's categories the detectors can produce (the SSD's and COCO's).
-CATEGORIES: tuple[str, ...] = tuple(sorted(set(OID_TO_CATEGORY.values()) | {"chair", "sofa", "bed", "table", "toilet"}))
+CATEGORIES: tuple[str, ...] = tuple(sorted(set(OID_TO_CATEGORY.values()) | set(COCO_TO_CATEGORY.values())))
 
 
 @dataclass(frozen=True)
