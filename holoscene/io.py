@@ -70,11 +70,15 @@ class PersonDetection:
 
 @dataclass(frozen=True)
 class ObjectDetection:
-    """One object's 2D box. ``bbox`` is (x1, y1, x2, y2) in pixels."""
+    """One object's 2D box. ``bbox`` is (x1, y1, x2, y2) in pixels; ``detector`` and ``label``:
+    the detector that gave it and its own label (the document's optional ``source`` and
+    ``label``, e.g. "nanodet-coco" and "couch"), None when not said."""
 
     category: str
     bbox: tuple[float, float, float, float]
     score: float = 1.0
+    detector: str | None = None
+    label: str | None = None
 
 
 #: default spread of a measured camera tilt (radians): a phone's gravity sensor is good to well
@@ -265,7 +269,14 @@ def _object(raw: Any, where: str, width: int, height: int) -> ObjectDetection:
     if x1 < -margin or y1 < -margin or x2 > width + margin or y2 > height + margin:
         raise InputError(f"{where}.bbox", f"{list(box)} reaches far outside the {width}x{height} image")
     score = _number(raw.get("score", 1.0), f"{where}.score")
-    return ObjectDetection(category=category.strip(), bbox=(x1, y1, x2, y2), score=score)
+    named = {}
+    for key in ("source", "label"):
+        value = raw.get(key)
+        if value is not None and not (isinstance(value, str) and 0 < len(value) <= 64):
+            raise InputError(f"{where}.{key}", f"expected a name of 1-64 characters, got {value!r:.80}")
+        named[key] = value
+    return ObjectDetection(category=category.strip(), bbox=(x1, y1, x2, y2), score=score,
+                           detector=named["source"], label=named["label"])
 
 
 def parse_detections(raw: Any, image_size: tuple[int, int] | None = None) -> Detections:

@@ -122,6 +122,9 @@ class Reconstruction:
     #: (3, 3) covariance of (pitch, roll, log camera height) from the initialiser's joint floor
     #: solve (:attr:`holoscene.scene.init.SceneInit.camera_cov`), or None
     camera_cov: np.ndarray | None = None
+    #: per detected object: ``{"name", "label", "score"}`` of the detector that gave it, or None
+    #: when the detections do not say (:attr:`holoscene.io.ObjectDetection.detector`)
+    object_detectors: tuple[dict | None, ...] = ()
 
 
 def _snapshot(state: SceneState) -> SceneSnapshot:
@@ -285,7 +288,10 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           tuple(detections.people[f.index].keypoints for f in fits), stage2_log,
                           camera_source(detections), detections.intrinsics_source,
                           tuple(_detector(detections.people[f.index]) for f in fits), tuple(sources),
-                          _tilt_sigma(detections), state.camera_cov)
+                          _tilt_sigma(detections), state.camera_cov,
+                          object_detectors=tuple(None if o.detector is None else
+                                                 {"name": o.detector, "label": o.label, "score": o.score}
+                                                 for o in detections.objects))
 
 
 def camera_sigmas(rec: Reconstruction) -> tuple[float | None, float | None, float | None]:
@@ -354,7 +360,9 @@ def result_json(rec: Reconstruction) -> dict:
     ``objects[i]`` follow the detections' object order: ``detection_index``, ``source``
     ("detection"; "inferred_seat" for a box added under a sitting body that no detection
     carries, after the detected ones, with ``detection_index`` and ``input_category`` null),
-    ``category`` (the canonical one; ``input_category`` as detected), ``template``, ``center`` (camera frame),
+    ``category`` (the canonical one; ``input_category`` as detected), ``detector`` (``{"name",
+    "label", "score"}`` when the detections say which detector gave the box, else null),
+    ``template``, ``center`` (camera frame),
     ``center_world``, ``size`` (full extents x, y = up, z), ``yaw`` (radians about world up),
     ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians), ``source``
     of pitch/roll ("tilt", "lines" or "scene", :func:`camera_source`), ``pitch_sigma`` and
@@ -378,8 +386,9 @@ def result_json(rec: Reconstruction) -> dict:
         source = rec.object_sources[i] if i < len(rec.object_sources) else "detection"
         detected = source == "detection"
         raw = rec.input_categories[i] if detected else None
+        det = rec.object_detectors[i] if detected and i < len(rec.object_detectors) else None
         objects.append({"detection_index": i if detected else None, "source": source, "category": cat,
-                        "input_category": raw, "template": tmpl.name,
+                        "input_category": raw, "detector": det, "template": tmpl.name,
                         "center": (rot.T @ snap.centre[i]).tolist(), "center_world": snap.centre[i].tolist(),
                         "size": snap.size[i].tolist(), "yaw": float(snap.yaw[i]), "corners": corners[i].tolist()})
     normal, offset = floor_in_camera(snap.pitch, snap.roll, snap.floor_y)

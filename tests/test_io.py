@@ -75,6 +75,10 @@ def test_mediapipe_foot_index_is_big_toe():
      "people[0].scores.movenet"),
     ({"image_size": [640, 480], "people": [{"format": "coco17", "keypoints": _coco(), "scores": [0.5]}]},
      "people[0].scores"),
+    ({"image_size": [640, 480], "objects": [{"category": "chair", "bbox": [10, 10, 60, 50], "source": 3}]},
+     "objects[0].source"),
+    ({"image_size": [640, 480], "objects": [{"category": "chair", "bbox": [10, 10, 60, 50], "label": "x" * 65}]},
+     "objects[0].label"),
 ])
 def test_bad_input_names_the_field(doc, field):
     with pytest.raises(InputError) as info:

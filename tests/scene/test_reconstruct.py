@@ -41,7 +41,9 @@ def result(model, tmp_path_factory, sdf_cache):
     import os
 
     os.environ["HOLOSCENE_CACHE_DIR"] = str(sdf_cache)
-    detections = load_detections(EXAMPLE)
+    doc = json.loads(EXAMPLE.read_text())
+    doc["objects"][0].update(source="nanodet-coco", label="chair")  # as the built-in detectors write it
+    detections = parse_detections(doc)
     rec = reconstruct(detections, model, FAST)
     out = tmp_path_factory.mktemp("rec")
     paths = write_outputs(rec, out, None)
@@ -53,6 +55,9 @@ def test_result_json_fields_and_frames(result):
     doc = json.loads(paths["result"].read_text())
     assert [o["detection_index"] for o in doc["objects"]] == list(range(len(detections.objects)))
     assert [o["input_category"] for o in doc["objects"]] == [o.category for o in detections.objects]
+    first = detections.objects[0]
+    assert doc["objects"][0]["detector"] == {"name": "nanodet-coco", "label": "chair", "score": first.score}
+    assert all(o["detector"] is None for o in doc["objects"][1:])  # the detections do not say
     for obj in doc["objects"]:
         corners = np.array(obj["corners"])
         assert corners.shape == (8, 3)
