@@ -890,7 +890,7 @@ def _level_feet(body: _Body, state: SceneState, config: JointFitConfig, intr: In
     hips, knees and ankles turned (:func:`_plant_feet` with :func:`_leg_rows`) so that both soles
     rest on a floor at the higher foot's lowest point, the keypoints' projections held
     (``level_feet_hold`` per px^2). The lean across the camera ray lifts the farther of two feet
-    set apart along the ray (training seeds 53, 59, 74: 14-21 mm), and the check's support polygon
+    set apart along the ray (training seeds 29, 53, 74; 53: 14 mm), and the check's support polygon
     then holds one heel. Returns the spread (m) before, 0 when nothing was done."""
     floor = float(state.floor_y)
     lows = _feet_lowest(body, floor)
@@ -899,8 +899,10 @@ def _level_feet(body: _Body, state: SceneState, config: JointFitConfig, intr: In
         return 0.0
     _plant_feet(body, state, config, rows=_leg_rows(body.model), floor_y=floor + max(lows),
                 hold=(intr, config.level_feet_hold))
-    logger.debug("stage II: feet levelled, %.1f mm apart in height -> %.1f mm", 1e3 * spread,
-                 1e3 * abs(_feet_lowest(body, floor)[0] - _feet_lowest(body, floor)[1]))
+    if logger.isEnabledFor(logging.DEBUG):  # one more body evaluation: only when it is printed
+        after = _feet_lowest(body, floor)
+        logger.debug("stage II: feet levelled, %.1f mm apart in height -> %.1f mm", 1e3 * spread,
+                     1e3 * abs(after[0] - after[1]))
     return spread
 
 

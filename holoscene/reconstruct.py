@@ -289,9 +289,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
                           camera_source(detections), detections.intrinsics_source,
                           tuple(_detector(detections.people[f.index]) for f in fits), tuple(sources),
                           _tilt_sigma(detections), state.camera_cov,
-                          object_detectors=tuple(None if o.detector is None else
-                                                 {"name": o.detector, "label": o.label, "score": o.score}
-                                                 for o in detections.objects))
+                          object_detectors=tuple(_object_detector(o) for o in detections.objects))
 
 
 def camera_sigmas(rec: Reconstruction) -> tuple[float | None, float | None, float | None]:
@@ -324,6 +322,12 @@ def _detector(person) -> dict | None:
     if not person.sources and not person.scores:
         return None
     return {"sources": list(person.sources), "scores": {k: round(v, 4) for k, v in person.scores}}
+
+
+def _object_detector(obj) -> dict | None:
+    """``objects[i].detector`` of result.json: ``{"name", "label", "score"}``, None when the
+    detections do not say which detector gave the box."""
+    return None if obj.detector is None else {"name": obj.detector, "label": obj.label, "score": obj.score}
 
 
 def _cam_corners(snap: SceneSnapshot) -> np.ndarray:

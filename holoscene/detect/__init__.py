@@ -157,7 +157,7 @@ def detections_from_image(
         from holoscene.detect.coco import run_nanodet
 
         small, _ = downscale(work, min(pose.max_working_side, objects.max_working_side))
-        coco = run_nanodet(small, (objects.coco.num_threads if objects.coco is not None else 2))
+        coco = run_nanodet(small, (objects.coco or pose.fusion.coco_person).num_threads)
     people = [person_entry(scale_person(p, k), w, h) for p in detect_people_rgb(work, pose, coco)]
     people = [p for p in people if any(row[2] > 0 for row in p["keypoints"])]
     boxes = [{"category": b.category, "bbox": [round(v, 2) for v in b.bbox], "score": round(b.score, 4),

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from holoscene.detect.crop import letterbox_matrix, warp
+from holoscene.detect.crop import apply_matrix, letterbox_matrix, warp
 from holoscene.detect.models import model_path
 from holoscene.detect.ssd import nms
 
@@ -170,7 +170,7 @@ def run_nanodet(image: np.ndarray, num_threads: int = 2) -> CocoScores:
     tensor, matrix = input_tensor(image)
     outs = load_nanodet(num_threads).run({"input_1": torch.from_numpy(tensor)}, [*CLASS_OUTPUTS, *BOX_OUTPUTS])
     boxes, probs = decode_levels([o[0].numpy() for o in outs[:3]], [o[0].numpy() for o in outs[3:]])
-    boxes = boxes * [matrix[0, 0], matrix[1, 1], matrix[0, 0], matrix[1, 1]] + [matrix[0, 2], matrix[1, 2]] * 2
+    boxes = apply_matrix(matrix, boxes.reshape(-1, 2, 2)).reshape(-1, 4)  # both corners to image pixels
     return CocoScores(np.clip(boxes, 0, [w, h, w, h]), probs, (w, h))
 
 

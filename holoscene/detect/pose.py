@@ -458,6 +458,12 @@ def region_from_box(box: np.ndarray, scale: float, score: float) -> PoseRegion:
                       angle=0.0, score=score)
 
 
+def _on_someone(box: np.ndarray, standing: list[np.ndarray], fusion: FusionConfig) -> bool:
+    """Whether a person box overlaps one of the ``standing`` people's keypoint boxes by IoU over
+    ``box_iou`` (rule 5: someone of rules 1-4 stands there)."""
+    return bool(standing) and float(np.max(iou_one_to_many(box, np.array(standing)))) > fusion.box_iou
+
+
 def box_agrees(person: PersonKeypoints, box: np.ndarray, fusion: FusionConfig) -> bool:
     """Rule 5's test: the person's keypoint box (visibility >= 0.5) lies ``box_inside`` inside
     ``box`` and overlaps it by IoU ``box_iou`` or more."""
@@ -489,14 +495,10 @@ def gather_candidates(image: np.ndarray, config: PoseConfig, coco: CocoScores | 
     coco = run_nanodet(image, fusion.coco_person.num_threads) if coco is None else coco.resized(w, h)
     boxes = tuple((np.array(b.bbox), b.score) for b in coco_boxes(coco, fusion.coco_person) if b.label == "person")
     standing = [blazepose_keypoint_box(p, 0.3) for p in _standing(cands, fusion)]
-    box_crops = []
-    for box, score in boxes:
-        if standing and float(np.max(iou_one_to_many(box, np.array(standing)))) > fusion.box_iou:
-            box_crops.append(None)
-            continue
-        person = landmarks_in_region(image, region_from_box(box, fusion.box_crop_scale, score), config)
-        box_crops.append(person)
-    return dataclasses.replace(cands, boxes=boxes, box_crops=tuple(box_crops))
+    box_crops = tuple(None if _on_someone(box, standing, fusion) else
+                      landmarks_in_region(image, region_from_box(box, fusion.box_crop_scale, score), config)
+                      for box, score in boxes)
+    return dataclasses.replace(cands, boxes=boxes, box_crops=box_crops)
 
 
 def movenet_as_mediapipe(person: MovenetPerson, min_score: float) -> PersonKeypoints:
@@ -519,7 +521,7 @@ def fuse_people(cands: PeopleCandidates, config: PoseConfig) -> list[PersonKeypo
     out = _standing(cands, fusion)
     standing = [blazepose_keypoint_box(p, 0.3) for p in out]
     for (box, score), crop in zip(cands.boxes, cands.box_crops):
-        if crop is None or (standing and float(np.max(iou_one_to_many(box, np.array(standing)))) > fusion.box_iou):
+        if crop is None or _on_someone(box, standing, fusion):  # hand-made candidates are checked too
             continue
         if box_agrees(crop, box, fusion):
             out.append(dataclasses.replace(crop, sources=("nanodet", "blazepose-crop"),

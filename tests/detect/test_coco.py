@@ -78,3 +78,16 @@ def test_nanodet_finds_the_person_and_the_dog():
     assert any(b.label == "dog" and b.score > 0.5 and b.bbox[0] < 120 and b.bbox[1] > 220 for b in found)  # 0.62
     horse = [b for b in found if b.label == "horse"]  # 0.40 (and "cow" 0.49 on the same box: not asked for)
     assert horse and horse[0].bbox[0] > 380 and horse[0].bbox[2] > 580
+
+
+def test_bad_settings_are_refused_with_the_setting_named():
+    from holoscene.detect.pose import FusionConfig
+
+    with pytest.raises(ValueError, match=r"\['sofa'\] are not COCO-80 labels"):
+        coco.CocoConfig(labels=("couch", "sofa"))  # COCO calls it "couch"
+    with pytest.raises(ValueError, match="min_score and nms_iou"):
+        coco.CocoConfig(min_score=1.5)
+    with pytest.raises(ValueError, match="box_crop_scale"):
+        FusionConfig(box_crop_scale=5.0)
+    with pytest.raises(ValueError, match="box_inside"):
+        FusionConfig(box_inside=1.2)
