@@ -130,6 +130,10 @@ def test_pipeline_validation_errors_name_the_field(server):
     r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(bad))})
     assert r.status_code == 422, r.text
     assert r.json()["error"]["field"].startswith("detections.people[0]")
+    named = json.loads(EXAMPLE.read_text())
+    named["objects"] = [{"category": "chair", "bbox": [10, 10, 60, 80], "source": ["nanodet-coco"]}]  # a name, not a list
+    r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(named))})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "detections.objects[0].source", r.text
     bad = {**json.loads(EXAMPLE.read_text()), "camera_tilt": {"pitch": 15, "roll": 0}}  # degrees, not radians
     r = httpx.post(server.url + API, files={"detections": ("d.json", json.dumps(bad))})
     assert r.status_code == 422 and r.json()["error"]["field"] == "detections.camera_tilt.pitch", r.text
