@@ -115,6 +115,8 @@ class JobStore:
         self._local = threading.local()
         self.db_path.parent.mkdir(parents=True, exist_ok=True)
         self.jobs_dir.mkdir(parents=True, exist_ok=True)
+        for left in self.jobs_dir.glob(".deleted-*"):  # a deletion cut short by a stop
+            shutil.rmtree(left, ignore_errors=True)
         conn = self._conn()
         conn.execute("PRAGMA journal_mode=WAL")
         conn.executescript(_SCHEMA)
@@ -229,11 +231,23 @@ class JobStore:
         return cur.rowcount == 1
 
     def delete(self, job_id: str) -> bool:
-        """Remove a job's row and its files. False if there was no such job."""
+        """Remove a job's files and then its row. False if there was no such job.
+
+        The directory is first renamed out of the job's place (one atomic step), so that once
+        the row is gone, and the API answers 404, no file of the job is left under its id; a
+        download racing with the deletion gets a 404 for the missing file, not a partial one.
+        """
         if not is_job_id(job_id):
             return False
+        job_dir = self.job_dir(job_id)
+        trash = self.jobs_dir / f".deleted-{job_id}-{secrets.token_hex(4)}"
+        try:
+            job_dir.rename(trash)
+        except FileNotFoundError:
+            trash = None
         cur = self._conn().execute("DELETE FROM jobs WHERE id = ?", (job_id,))
-        shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
+        if trash is not None:
+            shutil.rmtree(trash, ignore_errors=True)
         return cur.rowcount == 1
 
     def recover(self, on_restart: str, max_attempts: int) -> tuple[int, int]:

@@ -176,3 +176,36 @@ def test_progress_writes_are_throttled(monkeypatch):
     clock["t"] += worker.PROGRESS_EVERY_S
     progress("export", 0.95)  # and the same stage again after the interval
     assert written == [("fit", 0.0), ("export", 0.9), ("export", 0.95)]
+
+
+def test_a_deleted_jobs_files_are_gone_before_its_row(store, monkeypatch):
+    """Whoever sees the row vanish (the API's 404) must not find the job's files after it."""
+    job_id = _add(store)
+    (store.job_dir(job_id) / "input").mkdir()
+    (store.job_dir(job_id) / "input" / "x").write_text("1" * 100_000)
+    seen = []
+    real_conn = store._conn
+
+    class Watch:
+        def __init__(self, conn):
+            self.conn = conn
+
+        def execute(self, sql, *args):
+            if sql.startswith("DELETE"):
+                seen.append(store.job_dir(job_id).exists())
+            return self.conn.execute(sql, *args)
+
+    monkeypatch.setattr(store, "_conn", lambda: Watch(real_conn()))
+    assert store.delete(job_id)
+    assert seen == [False]
+    monkeypatch.undo()
+    assert store.get(job_id) is None
+    assert not any(store.jobs_dir.iterdir())
+
+
+def test_a_deletion_cut_short_is_swept_when_the_store_opens(tmp_path):
+    jobs = tmp_path / "jobs"
+    (jobs / ".deleted-abc-0000" / "input").mkdir(parents=True)
+    (jobs / ".deleted-abc-0000" / "input" / "x").write_text("1")
+    JobStore(tmp_path / "db.sqlite3", jobs)
+    assert not any(jobs.iterdir())
