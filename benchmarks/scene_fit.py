@@ -2,6 +2,7 @@
 
     python benchmarks/scene_fit.py [--scenes 30] [--first-seed 0] [--ablations] [--threads 1] [--jobs 1]
                                    [--draws 1] [--tilt-noise DEG ...] [--no-check]
+    python benchmarks/scene_fit.py --stratified [--first-seed 1000] [--scenes 60] [--jobs 1]
 
 Seeds: defaults are tuned on seeds 0-29; seeds 100-159 are held out (report them, never tune on them).
 
@@ -28,6 +29,14 @@ per scene and shared by every row.
 only, tilt +-s deg" and "full, tilt +-s deg": the same scenes with a measured camera tilt in the
 detections (``camera_tilt``: the true pitch and roll plus Gaussian noise of s degrees, seeded by
 the scene, given with ``sigma`` = s), as a phone's gravity sensor would give it.
+
+``--stratified`` (issue 17): the scenes of :func:`holoscene.synth.scene.sample_stratified_scene`
+instead, drawn over wide capture conditions (camera 0.6-2.2 m high, pitch -5 to 35 and roll +-8
+degrees, horizontal field of view 40-90 degrees, the camera given in the detections or not,
+640 x 480 to 1920 x 1080 images, 0 / 4 / 8 px keypoint noise, dining rooms, living rooms, offices
+and bedrooms with 1-5 pieces; standing, a hand on a table, sitting). Seeds 1000 on are held out:
+no setting is tuned on them (tune on 0-999). After the usual tables, one table per stratum
+dimension (a row per stratum, then all) and issue 17's scene targets, met or not.
 
 Stage II is sensitive to float-level changes (a non-convex alternation whose active sets switch
 at thresholds), so one table is one draw. ``--draws N`` runs every row N times, draw k with
@@ -71,7 +80,12 @@ from holoscene.outputs import body_part_labels
 from holoscene.reconstruct import ReconstructConfig, reconstruct
 from holoscene.scene.boxes import box_corners_world, world_to_cam
 from holoscene.scene.templates import all_builtin_templates
-from holoscene.synth.scene import make_scene, placed_mesh
+from holoscene.synth.scene import (
+    StratifiedSceneConfig,
+    make_scene,
+    placed_mesh,
+    sample_stratified_scene,
+)
 
 ABLATIONS = ("reprojection", "object_penetration", "object_overlap", "object_ground", "body_ground", "contact", "body_penetration")
 
@@ -85,14 +99,15 @@ def scene_metrics(scene, snap, body, templates, body_faces=None) -> dict:
         ious3.append(iou_3d((snap.centre[k], snap.size[k], snap.yaw[k]), (g.centre, g.size, g.yaw)))
         corners = world_to_cam(box_corners_world(torch.tensor(snap.centre[k:k + 1]), torch.tensor(snap.size[k:k + 1]),
                                                  torch.tensor(snap.yaw[k:k + 1])), snap.pitch, snap.roll)
-        ious2.append(iou_2d(projected_boxes(corners, scene.intrinsics)[0].numpy(), g.bbox))
+        ious2.append(iou_2d(projected_boxes(corners, scene.detections.intrinsics)[0].numpy(), g.bbox))
     out = {"iou3d": 100 * np.mean(ious3) if ious3 else np.nan, "iou2d": 100 * np.mean(ious2) if ious2 else np.nan,
            "height_cm": 100 * abs(snap.floor_y - scene.floor_y),
            "pitch_deg": angle_error_deg(snap.pitch, scene.pitch), "roll_deg": angle_error_deg(snap.roll, scene.roll)}
     if body is not None:
         out["pje_mm"] = 1000 * float(np.linalg.norm(body.keypoints - scene.body_keypoints_cam, axis=1).mean())
         out["v2v_mm"] = 1000 * float(np.linalg.norm(body.vertices - scene.body_vertices_cam, axis=1).mean())
-        out["kp_px"] = keypoint_error_px(body.keypoints, scene.detections.people[0].keypoints, scene.intrinsics)
+        out["kp_px"] = keypoint_error_px(body.keypoints, scene.detections.people[0].keypoints,
+                                         scene.detections.intrinsics)
         rot = world_from_cam(snap.pitch, snap.roll).numpy()
         meshes = [placed_mesh(t.name, snap.centre[k], snap.size[k], snap.yaw[k]) for k, t in enumerate(templates)]
         depth, noncol = body_object_penetration(body.vertices @ rot.T, meshes, body_faces)
@@ -108,6 +123,9 @@ def keypoint_error_px(keypoints_cam: np.ndarray, detected: np.ndarray, intr) -> 
     seen = np.asarray(detected)[:, 2] > 0
     return float(np.linalg.norm(uv[seen] - np.asarray(detected)[seen, :2], axis=1).mean())
 
+
+#: the stratified benchmark's held-out seeds start here (tune on 0-999 only)
+STRATIFIED_HELD_OUT = 1000
 
 #: failure classes of the physics check; "hard" ones no pose choice excuses (issue 16's list)
 HARD_FAILURES = ("body-floor penetration", "body-object penetration", "object-object penetration",
@@ -184,7 +202,7 @@ def anny_reference_ms(model, repeats: int = 20) -> float:
 
 
 def summarise(rows: list[dict]) -> dict:
-    keys = [k for k in rows[0] if k not in ("failures", "stratum")]
+    keys = [k for k in rows[0] if k not in ("failures", "stratum", "strata")]
     s = {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
     if "check_s" in keys:
         s["check_s"] = float(np.median([r["check_s"] for r in rows]))
@@ -309,19 +327,92 @@ def print_failures(results: dict[str, list[dict]]) -> None:
         print(f"{name:{width}s}" + "".join(f"{n:19d}" for n in counts))
 
 
+def _strat_cells(rows: dict[str, list[dict]], idx: list[int]) -> str:
+    s1 = [rows["Stage I only"][i] for i in idx]
+    full = [rows["full"][i] for i in idx]
+    gt = [rows["ground truth"][i] for i in idx] if rows.get("ground truth") else []
+
+    def mean(rs, key):
+        return float(np.nanmean([r.get(key, np.nan) for r in rs]))
+
+    cells = [len(idx), mean(s1, "iou3d"), mean(full, "iou3d"), mean(full, "height_cm"),
+             float(np.median([r["height_cm"] for r in full])), mean(full, "pitch_deg"), mean(full, "roll_deg"),
+             mean(s1, "pje_mm"), mean(full, "pje_mm"), mean(full, "kp_px"), mean(full, "check_pass"),
+             mean(full, "hard_free"), mean(gt, "check_pass") if gt else np.nan]
+    return f"{cells[0]:4d}" + "".join(f"{c:9.1f}" for c in cells[1:])
+
+
+def print_stratified(rows: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
+    """One table per stratum dimension (``StratifiedSceneConfig.stratum_labels``, in its order;
+    then all): Stage I's and the full row's 3D IoU, the full row's camera height error (cm, mean and
+    median), pitch and roll error (deg), PJE of Stage I and full (mm), 2D keypoint error (px),
+    physics check pass and hard-failure-free shares (%) and the ground truth's pass share.
+    Returns {dimension: {label: full camera height error}} for the targets."""
+    full = rows["full"]
+    header = (f"{'stratum':<16}{'n':>4}{'IoU I':>9}{'IoU II':>9}{'h cm':>9}{'h med':>9}{'pitch':>9}{'roll':>9}"
+              f"{'PJE I':>9}{'PJE II':>9}{'2D px':>9}{'pass%':>9}{'hardf%':>9}{'GT ok%':>9}")
+    heights: dict[str, dict[str, float]] = {}
+    for dim, labels in StratifiedSceneConfig().stratum_labels().items():
+        print(f"\nby {dim}\n{header}")
+        heights[dim] = {}
+        for label in labels:
+            idx = [i for i, r in enumerate(full) if r["strata"][dim] == label]
+            if not idx:
+                continue
+            print(f"{label:<16}" + _strat_cells(rows, idx))
+            heights[dim][label] = float(np.mean([full[i]["height_cm"] for i in idx]))
+        print(f"{'all':<16}" + _strat_cells(rows, list(range(len(full)))))
+    return heights
+
+
+def print_targets(rows: dict[str, list[dict]], heights: dict[str, dict[str, float]]) -> None:
+    """Issue 17's targets for scenes (held-out seeds, detections without a tilt), met or not."""
+    full, s1 = rows["full"], rows["Stage I only"]
+    h = float(np.mean([r["height_cm"] for r in full]))
+    worst_dim, worst_label, worst = max(((d, lab, v) for d, per in heights.items() for lab, v in per.items()),
+                                        key=lambda t: t[2])
+    pitch = float(np.mean([r["pitch_deg"] for r in full]))
+    roll = float(np.mean([r["roll_deg"] for r in full]))
+    iou = float(np.mean([r["iou3d"] for r in full]))
+    behind = []
+    for dim, labels in StratifiedSceneConfig().stratum_labels().items():
+        for label in labels:
+            idx = [i for i, r in enumerate(full) if r["strata"][dim] == label]
+            if idx and np.mean([full[i]["iou3d"] for i in idx]) < np.mean([s1[i]["iou3d"] for i in idx]):
+                behind.append(f"{dim} {label}")
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    print(f"\ntargets: camera height error {h:.1f} cm mean (<= 10: {met(h <= 10)}), worst stratum {worst:.1f} cm "
+          f"({worst_dim} {worst_label}; every stratum <= 15: {met(worst <= 15)}); pitch {pitch:.2f} deg mean "
+          f"(<= 2: {met(pitch <= 2)}); roll {roll:.2f} deg (<= 1: {met(roll <= 1)}); 3D IoU {iou:.1f} % "
+          f"(>= 40: {met(iou >= 40)}); Stage II at least Stage I's 3D IoU in every stratum: {met(not behind)}"
+          + (f" (behind in: {', '.join(behind)})" if behind else ""))
+
+
 def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
-              draws: int = 1, tilt_noise: tuple[float, ...] = (), check: bool = True) -> tuple[list[dict], dict, str]:
+              draws: int = 1, tilt_noise: tuple[float, ...] = (), check: bool = True,
+              stratified: bool = False) -> tuple[list[dict], dict, str]:
     """One scene through every variant, ``draws`` times (:func:`perturbed`; the Stage I body fit
     shared): per draw its metric rows, the first draw's "full" timings and a progress line.
-    ``tilt_noise``: the ``--tilt-noise`` values (degrees), run on the first draw only."""
+    ``tilt_noise``: the ``--tilt-noise`` values (degrees), run on the first draw only.
+    ``stratified``: the scene of :func:`sample_stratified_scene`, its strata in every row."""
     torch.set_num_threads(threads)
     model = get_anny_body()
     base = variants["full"]
-    scene = make_scene(seed, model)
+    strata = None
+    if stratified:
+        drawn = sample_stratified_scene(seed, model, StratifiedSceneConfig())
+        scene, strata = drawn.scene, drawn.strata
+    else:
+        scene = make_scene(seed, model)
     check_config = physics_check.CheckConfig()
 
     def with_check(row: dict, snap, body, templates) -> dict:
         row["stratum"] = scene.interaction
+        if strata is not None:
+            row["strata"] = strata
         if check:
             verts = None if body is None else body.vertices
             row.update(check_metrics(physics_scene(snap, verts, templates, model.faces.numpy()), check_config))
@@ -353,6 +444,8 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
                     rows["ground truth"] = check_metrics(physics_scene(gt, scene.body_vertices_cam, gt_templates,
                                                                        model.faces.numpy()), check_config)
                     rows["ground truth"]["stratum"] = scene.interaction
+                    if strata is not None:
+                        rows["ground truth"]["strata"] = strata
                 if draw == 0:
                     # CPU seconds beside wall seconds: on a shared host the wall clock also counts
                     # the neighbours (one thread: CPU time is the work itself)
@@ -369,7 +462,7 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
                                               rec.templates, rec.body_faces)
     rows = per_draw[0]
     f, s1 = rows["full"], rows["Stage I only"]
-    line = (f"seed {seed:3d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
+    line = (f"seed {seed:4d} {scene.interaction:14s} iou3d {s1['iou3d']:5.1f} -> {f['iou3d']:5.1f}  "
             f"height {s1['height_cm']:5.1f} -> {f['height_cm']:5.1f} cm  PJE {s1.get('pje_mm', np.nan):6.1f} -> "
             f"{f.get('pje_mm', np.nan):6.1f} mm  pen {s1.get('pen_cm', np.nan):5.1f} -> {f.get('pen_cm', np.nan):5.1f} cm")
     if check:
@@ -380,8 +473,12 @@ def run_scene(seed: int, variants: dict[str, ReconstructConfig], threads: int,
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--scenes", type=int, default=30)
-    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--scenes", type=int, default=None, help="default 30 (--stratified: 60)")
+    ap.add_argument("--first-seed", type=int, default=None,
+                    help="default 0 (--stratified: 1000, the held-out range)")
+    ap.add_argument("--stratified", action="store_true",
+                    help="the stratified scenes (issue 17; see the docstring): rows ground truth, initialisation, "
+                         "Stage I only and full, then one table per stratum dimension and the targets")
     ap.add_argument("--ablations", action="store_true")
     ap.add_argument("--threads", type=int, default=1, help="torch threads per scene (1 is fastest on a shared 2-core box)")
     ap.add_argument("--jobs", type=int, default=1, help="scenes run side by side in worker processes (times are per scene)")
@@ -397,6 +494,12 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None, metavar="FILE",
                     help="also write every scene's metrics per row (first draw) to FILE as JSON")
     args = ap.parse_args()
+    if args.scenes is None:
+        args.scenes = 60 if args.stratified else 30
+    if args.first_seed is None:
+        args.first_seed = STRATIFIED_HELD_OUT if args.stratified else 0
+    if args.stratified and (args.ablations or args.rows or args.tilt_noise or args.draws > 1 or args.no_check):
+        ap.error("--stratified runs the default rows only (no --ablations, --rows, --tilt-noise, --draws, --no-check)")
     if args.draws < 1 or args.scenes < 1:
         ap.error("--draws and --scenes must be at least 1")
     if any(not 0.0 <= n <= 20.0 for n in args.tilt_noise):
@@ -429,17 +532,23 @@ def main() -> int:
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(args.jobs) as pool:
             for result in pool.imap(partial(run_scene, variants=variants, threads=args.threads,
-                                            draws=args.draws, tilt_noise=tuple(args.tilt_noise), check=check), seeds):
+                                            draws=args.draws, tilt_noise=tuple(args.tilt_noise), check=check,
+                                            stratified=args.stratified), seeds):
                 _collect(result, draws, times)
     else:
         for seed in seeds:
-            _collect(run_scene(seed, variants, args.threads, args.draws, tuple(args.tilt_noise), check), draws, times)
+            _collect(run_scene(seed, variants, args.threads, args.draws, tuple(args.tilt_noise), check,
+                               args.stratified), draws, times)
     rows = draws[0]
     if args.json is not None:
         per_scene = {name: [{"seed": seed, **{k: v for k, v in r.items()}} for seed, r in zip(seeds, recs)]
                      for name, recs in rows.items() if recs}
         args.json.write_text(json.dumps(per_scene, indent=1, default=float))
-    print(f"\n{args.scenes} scenes (seeds {seeds[0]}..{seeds[-1]}), torch threads {args.threads}, "
+    kind = ""
+    if args.stratified:
+        held = seeds[0] >= STRATIFIED_HELD_OUT
+        kind = f"stratified ({'HELD OUT' if held else 'tuning'}) "
+    print(f"\n{args.scenes} {kind}scenes (seeds {seeds[0]}..{seeds[-1]}), torch threads {args.threads}, "
           f"jobs {args.jobs}\n")
     print_table({k: summarise(v) for k, v in rows.items() if v})
     print_failures(rows)
@@ -448,6 +557,8 @@ def main() -> int:
     if sane:
         print(f"\nscenes whose Stage I body has PJE < 300 mm ({len(sane)} of {args.scenes}):")
         print_table({k: summarise([v[i] for i in sane]) for k, v in rows.items() if k in ("Stage I only", "full")})
+    if args.stratified:
+        print_targets(rows, print_stratified(rows))
     print("\ntime per stage (median s): " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in times.items()))
     print(f"machine reference: one full Anny forward + backward {reference_ms:.1f} ms (median of 20); "
           f"median reconstruction {np.median(times['total']):.2f} s = {1000 * np.median(times['total']) / reference_ms:.0f} "

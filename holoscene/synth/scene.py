@@ -54,6 +54,26 @@ class SynthSceneConfig:
     keypoint_noise_px: float = 3.0
     max_gt_penetration_m: float = 0.01  #: exact mesh depth; the check sees convex parts, a few mm more
     attempts: int = 40
+    #: horizontal field of view (radians) of the true camera: f = (width / 2) / tan(fov / 2),
+    #: square pixels, principal point centred; None: ``Intrinsics.default_for_image`` (f = the
+    #: image diagonal, 43.6 degrees at 640 x 480)
+    fov: float | None = None
+    #: the detections carry the true camera; False: none (``camera_given`` False and the
+    #: intrinsics a reader assumes without one, ``Intrinsics.default_for_image``), as a photo
+    #: without calibration gives them
+    camera_given: bool = True
+    #: what the body may sit on, rest a hand on, and what else stands in the room
+    seats: tuple[str, ...] = SEATS
+    tables: tuple[str, ...] = TABLES
+    furniture: tuple[str, ...] = FURNITURE
+
+    def intrinsics(self) -> Intrinsics:
+        """The true camera of a scene drawn with this configuration."""
+        w, h = self.image_size
+        if self.fov is None:
+            return Intrinsics.default_for_image(w, h)
+        f = 0.5 * w / math.tan(0.5 * self.fov)
+        return Intrinsics(fx=f, fy=f, cx=w / 2.0, cy=h / 2.0, width=int(w), height=int(h))
 
 
 @dataclass(frozen=True)
@@ -317,6 +337,9 @@ def _detections(rng: np.random.Generator, objects: list[SynthObject], keypoints_
     inside = (uv[:, 0] >= 0) & (uv[:, 0] < intr.width) & (uv[:, 1] >= 0) & (uv[:, 1] < intr.height)
     kps = np.concatenate([uv, inside[:, None].astype(float)], axis=1)
     person = PersonDetection(kps, "body25")
+    if not config.camera_given:
+        return (Detections(Intrinsics.default_for_image(intr.width, intr.height), (person,), tuple(dets),
+                           camera_given=False), tuple(keep))
     return Detections(intr, (person,), tuple(dets), camera_given=True), tuple(keep)
 
 
@@ -324,9 +347,9 @@ def _try_scene(rng: np.random.Generator, model: BodyModel, interaction: str, con
                intr: Intrinsics) -> tuple | None:
     pitch, roll = rng.uniform(*config.pitch_range), rng.uniform(*config.roll_range)
     floor_y = -rng.uniform(*config.height_range)
-    first = {"sit": SEATS, "hand_on_table": TABLES, "stand": FURNITURE}[interaction]
+    first = {"sit": config.seats, "hand_on_table": config.tables, "stand": config.furniture}[interaction]
     n = int(rng.integers(config.objects_range[0], config.objects_range[1] + 1))
-    categories = [str(rng.choice(first))] + [str(rng.choice(FURNITURE)) for _ in range(n - 1)]
+    categories = [str(rng.choice(first))] + [str(rng.choice(config.furniture)) for _ in range(n - 1)]
     anchor = _sample_objects(rng, 1, categories, floor_y, pitch, roll, intr, config)
     if not anchor:
         return None
@@ -373,7 +396,16 @@ def make_scene(seed: int, model: BodyModel, config: SynthSceneConfig = SynthScen
     interaction = interaction or INTERACTIONS[seed % len(INTERACTIONS)]
     if interaction not in INTERACTIONS:
         raise ValueError(f"interaction must be one of {INTERACTIONS}, got {interaction!r}")
-    intr = Intrinsics.default_for_image(*config.image_size)
+    scene = _draw_scene(rng, seed, model, interaction, config)
+    if scene is None:
+        raise RuntimeError(f"no valid {interaction} scene in {config.attempts} attempts (seed {seed})")
+    return scene
+
+
+def _draw_scene(rng: np.random.Generator, seed: int, model: BodyModel, interaction: str,
+                config: SynthSceneConfig) -> SynthScene | None:
+    """Up to ``config.attempts`` tries of one scene from ``rng``; None when none is valid."""
+    intr = config.intrinsics()
     for _ in range(config.attempts):
         found = _try_scene(rng, model, interaction, config, intr)
         if found is None:
@@ -382,7 +414,112 @@ def make_scene(seed: int, model: BodyModel, config: SynthSceneConfig = SynthScen
         detections, keep = _detections(rng, objects, kps_cam, intr, config)
         return SynthScene(seed, interaction, intr, float(pitch), float(roll), float(floor_y), tuple(objects),
                           params.detach(), verts_cam, kps_cam, detections, keep)
-    raise RuntimeError(f"no valid {interaction} scene in {config.attempts} attempts (seed {seed})")
+    return None
+
+
+#: the stratified benchmark's rooms: (what a body sits on, rests a hand on, what stands in it)
+ROOMS: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
+    "dining": (("chair",), ("table",), ("chair", "table", "cabinet")),
+    "living": (("sofa", "chair"), ("table",), ("sofa", "chair", "table", "cabinet", "bookshelf")),
+    "office": (("chair",), ("desk",), ("desk", "chair", "bookshelf", "cabinet")),
+    "bedroom": (("bed", "chair"), ("desk",), ("bed", "night_stand", "cabinet", "chair", "desk")),
+}
+
+
+@dataclass(frozen=True)
+class StratifiedSceneConfig:
+    """Capture conditions of the stratified scene benchmark (issue 17). Angles in degrees,
+    lengths in metres, sizes in px.
+
+    Set by the seed (so that any 9 consecutive seeds hold every interaction at every camera
+    height): the interaction ``interactions[seed % 3]``, the camera height bin
+    ``camera_height_bins_m[(seed // 3) % 3]`` (the height uniform in it), the camera given in
+    the detections when ``(seed // 9) % 2 == 0`` (else none: the reader's default focal length).
+    Drawn from the seed's own Generator: the room (its seats, tables and furniture,
+    :data:`ROOMS`), the pitch, roll, horizontal field of view, image size, keypoint noise and
+    number of objects, the camera redrawn (``camera_tries`` times, ``scene_attempts`` scenes
+    each) while no valid scene exists with it (a low camera looking up sees no floor behind a
+    table), so those ranges are sampled conditionally on a
+    feasible scene; :class:`StratifiedScene` records what was drawn.
+    """
+
+    interactions: tuple[str, ...] = INTERACTIONS
+    rooms: tuple[str, ...] = ("dining", "living", "office", "bedroom")
+    camera_height_bins_m: tuple[tuple[float, float], ...] = ((0.6, 1.1), (1.1, 1.7), (1.7, 2.2))
+    pitch_deg: tuple[float, float] = (-5.0, 35.0)
+    roll_deg: tuple[float, float] = (-8.0, 8.0)
+    fov_deg: tuple[float, float] = (40.0, 90.0)
+    image_sizes: tuple[tuple[int, int], ...] = ((640, 480), (1280, 720), (1920, 1080))
+    noise_levels_px: tuple[float, ...] = (0.0, 4.0, 8.0)
+    objects_range: tuple[int, int] = (1, 5)
+    camera_tries: int = 30
+    scene_attempts: int = 8
+
+    def stratum_labels(self) -> dict[str, tuple[str, ...]]:
+        """Every dimension of :attr:`StratifiedScene.strata` and its labels, in order."""
+        return {"interaction": self.interactions, "room": self.rooms,
+                "camera height": tuple(f"{lo:.1f}-{hi:.1f}m" for lo, hi in self.camera_height_bins_m),
+                "camera": ("given", "not given"), "pitch": PITCH_BINS[1], "roll": ROLL_BINS[1],
+                "fov": FOV_BINS[1], "noise": tuple(f"{n:g}px" for n in self.noise_levels_px),
+                "image": tuple(f"{w}x{h}" for w, h in self.image_sizes), "objects": OBJECT_BINS[1]}
+
+
+#: (inner edges, labels) of the binned strata (degrees; objects: count)
+PITCH_BINS = ((10.0, 20.0), ("<10deg", "10-20deg", ">20deg"))
+ROLL_BINS = ((3.0,), ("|roll|<3deg", "|roll|>=3deg"))
+FOV_BINS = ((55.0, 70.0), ("40-55deg", "55-70deg", "70-90deg"))
+OBJECT_BINS = ((2.5,), ("1-2", "3-5"))
+
+
+@dataclass(frozen=True)
+class StratifiedScene:
+    """One stratified scene: the scene (as :func:`make_scene` gives it) and its strata labels
+    (dimension -> label; the drawn values are in the scene itself)."""
+
+    scene: SynthScene
+    strata: dict[str, str]
+
+
+def _bin(value: float, bins: tuple[tuple[float, ...], tuple[str, ...]]) -> str:
+    edges, labels = bins
+    return labels[int(np.searchsorted(np.asarray(edges), value, side="right"))]
+
+
+def stratified_scene_labels(seed: int, cfg: StratifiedSceneConfig = StratifiedSceneConfig()) -> tuple[str, int, bool]:
+    """(interaction, camera height bin index, camera given) of ``seed``."""
+    return (cfg.interactions[seed % len(cfg.interactions)], (seed // 3) % len(cfg.camera_height_bins_m),
+            (seed // 9) % 2 == 0)
+
+
+def sample_stratified_scene(seed: int, model: BodyModel,
+                            cfg: StratifiedSceneConfig = StratifiedSceneConfig()) -> StratifiedScene:
+    """The stratified benchmark's scene of ``seed`` (deterministic; see
+    :class:`StratifiedSceneConfig`). Raises RuntimeError when no valid scene was found."""
+    interaction, height_bin, given = stratified_scene_labels(seed, cfg)
+    rng = np.random.default_rng([seed, 17])  # not make_scene's stream of the same seed
+    room = cfg.rooms[int(rng.integers(len(cfg.rooms)))]
+    seats, tables, furniture = ROOMS[room]
+    lo, hi = cfg.camera_height_bins_m[height_bin]
+    for _ in range(cfg.camera_tries):
+        pitch = math.radians(rng.uniform(*cfg.pitch_deg))
+        roll = math.radians(rng.uniform(*cfg.roll_deg))
+        fov = rng.uniform(*cfg.fov_deg)
+        size = cfg.image_sizes[int(rng.integers(len(cfg.image_sizes)))]
+        noise = float(cfg.noise_levels_px[int(rng.integers(len(cfg.noise_levels_px)))])
+        config = SynthSceneConfig(image_size=size, pitch_range=(pitch, pitch), roll_range=(roll, roll),
+                                  height_range=(lo, hi), objects_range=cfg.objects_range, keypoint_noise_px=noise,
+                                  attempts=cfg.scene_attempts, fov=math.radians(fov), camera_given=given,
+                                  seats=seats, tables=tables, furniture=furniture)
+        scene = _draw_scene(rng, seed, model, interaction, config)
+        if scene is None:
+            continue
+        strata = {"interaction": interaction, "room": room,
+                  "camera height": f"{lo:.1f}-{hi:.1f}m", "camera": "given" if given else "not given",
+                  "pitch": _bin(math.degrees(pitch), PITCH_BINS), "roll": _bin(abs(math.degrees(roll)), ROLL_BINS),
+                  "fov": _bin(fov, FOV_BINS), "noise": f"{noise:g}px", "image": f"{size[0]}x{size[1]}",
+                  "objects": _bin(len(scene.objects), OBJECT_BINS)}
+        return StratifiedScene(scene, strata)
+    raise RuntimeError(f"no valid stratified scene in {cfg.camera_tries} camera draws (seed {seed})")
 
 
 def detections_to_json(detections: Detections) -> dict:

@@ -5,7 +5,14 @@ import pytest
 
 from holoscene.camera import world_from_cam
 from holoscene.metrics import body_object_penetration
-from holoscene.synth.scene import SynthSceneConfig, make_scene, placed_mesh
+from holoscene.synth.scene import (
+    ROOMS,
+    StratifiedSceneConfig,
+    SynthSceneConfig,
+    make_scene,
+    placed_mesh,
+    sample_stratified_scene,
+)
 
 
 def _world(scene):
@@ -41,3 +48,52 @@ def test_a_standing_body_stands_on_the_floor_and_scenes_repeat(anny_body):
     for det in a.detections.objects:
         x1, y1, x2, y2 = det.bbox
         assert 0 <= x1 < x2 <= a.intrinsics.width and 0 <= y1 < y2 <= a.intrinsics.height
+
+
+def test_the_default_scenes_are_the_benchmarks_own_draws(anny_body):
+    """The scene benchmark's tables (seeds 0-159) compare across changes only while the default
+    draws stay the same: seed 3's values as they were before the stratified scenes existed."""
+    scene = make_scene(3, anny_body)
+    assert scene.interaction == "stand"
+    assert scene.pitch == pytest.approx(0.117164, abs=1e-6)
+    assert scene.floor_y == pytest.approx(-1.580765, abs=1e-6)
+    assert [o.template for o in scene.objects] == ["desk/drawers", "chair/arms", "chair/arms"]
+    assert scene.detections.camera_given and scene.intrinsics.fx == pytest.approx(800.0)
+
+
+@pytest.mark.parametrize("seed", [9, 10, 11])
+def test_a_stratified_scene_keeps_to_its_strata(anny_body, seed):
+    """Seeds 9-11: camera not given (seed // 9 odd), the lowest camera bin, each interaction."""
+    cfg = StratifiedSceneConfig()
+    drawn = sample_stratified_scene(seed, anny_body, cfg)
+    scene, strata = drawn.scene, drawn.strata
+    assert strata["interaction"] == scene.interaction == cfg.interactions[seed % 3]
+    assert strata["camera height"] == "0.6-1.1m" and 0.6 <= -scene.floor_y <= 1.1
+    for dim, label in strata.items():
+        assert label in cfg.stratum_labels()[dim]
+    seats, tables, furniture = ROOMS[strata["room"]]
+    assert all(o.category in furniture + seats + tables for o in scene.objects)
+    anchor = scene.objects[0].category
+    assert anchor in {"sit": seats, "hand_on_table": tables, "stand": furniture}[scene.interaction]
+    # the truth's camera: a field of view in range; the detections carry none, the reader's default
+    fov = np.degrees(2 * np.arctan(scene.intrinsics.width / 2 / scene.intrinsics.fx))
+    assert 40.0 <= fov <= 90.0
+    assert not scene.detections.camera_given
+    diagonal = np.hypot(scene.intrinsics.width, scene.intrinsics.height)
+    assert scene.detections.intrinsics.fx == pytest.approx(diagonal)
+    assert abs(scene.detections.intrinsics.fx - scene.intrinsics.fx) > 50
+    # the keypoints are the true camera's pixels, whatever the detections claim
+    kp = scene.body_keypoints_cam
+    uv = kp[:, :2] / kp[:, 2:3] * scene.intrinsics.fx + [scene.intrinsics.cx, scene.intrinsics.cy]
+    noise = float(strata["noise"][:-2])
+    err = np.linalg.norm(scene.detections.people[0].keypoints[:, :2] - uv, axis=1)
+    assert err.mean() < 1e-9 if noise == 0 else 0.5 * noise < err.mean() < 2.5 * noise
+    again = sample_stratified_scene(seed, anny_body, cfg)
+    np.testing.assert_array_equal(again.scene.body_vertices_cam, scene.body_vertices_cam)
+    assert again.strata == strata
+
+
+def test_a_stratified_scene_with_the_camera_given_carries_the_true_one(anny_body):
+    drawn = sample_stratified_scene(0, anny_body)
+    assert drawn.strata["camera"] == "given" and drawn.scene.detections.camera_given
+    assert drawn.scene.detections.intrinsics == drawn.scene.intrinsics
