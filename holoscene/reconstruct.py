@@ -187,6 +187,18 @@ def _with_inferred_seat(init: SceneInit, fit: PersonFit, model: BodyModel, confi
     return grown, box_2d, size
 
 
+def fit_noise(fit: PersonFit) -> float | None:
+    """A body fit's RMS 2D keypoint error over the diagonal of its fitted keypoints' image box
+    (dimensionless; None without keypoints): how far its image evidence can be trusted."""
+    err = np.asarray(fit.keypoint_error_px, dtype=np.float64)
+    seen = np.isfinite(err)
+    uv = np.asarray(fit.keypoints2d, dtype=np.float64)[seen]
+    if len(uv) < 2:
+        return None
+    extent = float(np.hypot(*(uv.max(axis=0) - uv.min(axis=0))))
+    return float(np.sqrt(np.mean(err[seen] ** 2)) / extent) if extent > 0 else None
+
+
 def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel | None,
                  config: ReconstructConfig) -> tuple[SceneState, list[str], list[Template], list[str]]:
     """The scene's state after the initialiser, its objects' category names, templates and
@@ -203,7 +215,8 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
     init = initialise_scene(boxes, sizes, detections.intrinsics, None if fit is None else fit.vertices,
                             None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
                             None if fit is None or model is None else root_up(model, fit.params),
-                            _tilt_prior(detections), _solids(templates, config.stage1.sdf_resolution))
+                            _tilt_prior(detections), _solids(templates, config.stage1.sdf_resolution),
+                            None if fit is None else fit_noise(fit))
     sources = ["detection"] * len(cats)
     grown = None if fit is None or model is None else _with_inferred_seat(init, fit, model, config.seat,
                                                                           detections.intrinsics)

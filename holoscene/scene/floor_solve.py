@@ -55,12 +55,45 @@ class FloorSolveConfig:
 @dataclass(frozen=True)
 class CameraPrior:
     """A prior on the camera: pitch and roll (radians) with their spreads (radians; None: no
-    information on that angle)."""
+    information on that angle).
+
+    With ``ray`` (a (3,) camera-frame direction toward what gave the prior: a body), the prior
+    is on the up direction u those angles give (:func:`ray_angles`): ``pitch_sigma`` is the
+    spread of its elevation toward the ray (a lean toward or away from the camera, which one
+    image hardly shows) and ``roll_sigma`` that of its direction seen along the ray (the lean
+    the image shows). On the optical axis the two are pitch and roll exactly; a body off to the
+    side of a wide view leans along its own ray, and the angles would put that poorly seen lean
+    into the roll (stratified tuning seed 8: a body 41 degrees off the axis, its fitted lean of
+    16 degrees read as a roll 13 degrees off).
+    """
 
     pitch: float
     roll: float
     pitch_sigma: float | None
     roll_sigma: float | None
+    ray: tuple[float, float, float] | None = None
+
+
+def ray_frame(up_cam: torch.Tensor, ray_cam: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+    """(ray, e1, e2): the unit ray and two unit axes perpendicular to it, e2 along the part of
+    the unit ``up_cam`` perpendicular to the ray and e1 = ray x e2 (camera frame); None when
+    the ray is parallel to up."""
+    ray = ray_cam / ray_cam.norm()
+    e2 = up_cam - (up_cam @ ray) * ray
+    norm = float(e2.norm())
+    if norm < 1e-6:
+        return None
+    e2 = e2 / norm
+    return ray, torch.linalg.cross(ray, e2), e2
+
+
+def ray_angles(v: torch.Tensor, frame: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(seen, elevation) of a unit (3,) vector in a :func:`ray_frame`: its direction as seen
+    along the ray (radians from e2, about the ray) and its elevation toward the ray (radians).
+    On the optical axis, for world up these are the camera's roll and minus its pitch, up to
+    constants."""
+    ray, e1, e2 = frame
+    return torch.atan2(v @ e1, v @ e2), torch.asin((v @ ray).clamp(-1.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -149,8 +182,19 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
                             requires_grad=True)
     cam = torch.tensor([pitch, roll, np.log(max(-floor_y, config.min_height_m))], dtype=f64,
                        requires_grad=optimise_camera)
-    angle_priors = [(i, value, sigma) for pr in camera_priors
-                    for i, value, sigma in ((0, pr.pitch, pr.pitch_sigma), (1, pr.roll, pr.roll_sigma)) if sigma]
+    angle_priors, up_priors = [], []
+    for pr in camera_priors:
+        frame = None
+        if pr.ray is not None:
+            up = _floor_normal_cam(torch.tensor(pr.pitch, dtype=f64), torch.tensor(pr.roll, dtype=f64))
+            frame = ray_frame(up, torch.tensor(pr.ray, dtype=f64))
+        if frame is None:
+            angle_priors += [(i, value, sigma) for i, value, sigma in ((0, pr.pitch, pr.pitch_sigma),
+                                                                       (1, pr.roll, pr.roll_sigma)) if sigma]
+        else:
+            target = ray_angles(up, frame)
+            up_priors += [(frame, i, float(target[i]), sigma)
+                          for i, sigma in ((0, pr.roll_sigma), (1, pr.pitch_sigma)) if sigma]
     foot = None if foot_point_cam is None else torch.tensor(np.asarray(foot_point_cam, dtype=np.float64))
     lo, hi = np.log(config.min_height_m), np.log(config.max_height_m)
 
@@ -178,6 +222,10 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
             return total
         for i, value, sigma in angle_priors:
             total = total + _soft_l1((c[i] - value) / sigma)
+        if up_priors:
+            normal = _floor_normal_cam(c[0], c[1])
+            for frame, i, target, sigma in up_priors:
+                total = total + _soft_l1((ray_angles(normal, frame)[i] - target) / sigma)
         if foot is not None:
             up = _floor_normal_cam(c[0], c[1])
             # the floor is {x : up . x = floor_y}; the foot's ray meets it at t * foot

@@ -71,6 +71,17 @@ class SceneInitConfig:
     #: here gave a camera pitch error of 2.25 deg, 0.10 gives 1.90).
     standing_pitch_sigma: float = 0.10
     seated_pitch_sigma: float = 0.10
+    #: the body's priors on the camera are on its up direction, sharp across the ray from the
+    #: camera to the body and loose along it (``CameraPrior.ray``); False: on pitch and roll, as
+    #: if the body stood on the optical axis (the code before 2026-12-24)
+    body_prior_along_ray: bool = True
+    #: the body's spreads grow with its fit's noise: sigma = hypot(sigma, gain x the 2D fit's RMS
+    #: keypoint error / the keypoints' image extent), radians per unit of that ratio; 0: fixed
+    #: spreads. A body 150 px across fitted to 4 px (the residual ~3 px) widens 0.02 to 0.054
+    #: rad. Stratified tuning seeds 0-59 (the initialiser's camera): 0 / 1 / 2.5 / 5 / 10 gave
+    #: camera height 39.0 / 32.2 / 30.6 / 30.0 / 25.9 cm mean, roll 2.52 / 1.90 / 1.80 / 2.14 /
+    #: 2.47 deg, pitch 4.11 / 4.05 / 3.46 / 3.34 / 3.57 deg (docs/experiments.md)
+    body_noise_gain: float = 2.5
     yaw_prior_cost: float = 0.5       #: floor solve: cost per radian of |yaw| (ties: face the camera)
     room_height_m: float = 2.6
     layout_margin_m: float = 0.3
@@ -401,7 +412,8 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                      body_vertices_cam: np.ndarray | None, body_keypoints_cam: np.ndarray | None,
                      sole_points_cam: np.ndarray | None, config: SceneInitConfig,
                      outline: np.ndarray | None = None, body_root_up_cam: np.ndarray | None = None,
-                     measured_tilt: CameraPrior | None = None, solids: TemplateSolids | None = None) -> SceneInit:
+                     measured_tilt: CameraPrior | None = None, solids: TemplateSolids | None = None,
+                     body_noise: float | None = None) -> SceneInit:
     """Objects, floor, camera pitch/roll and layout from 2D boxes, size priors and an optional body.
 
     Args:
@@ -419,6 +431,8 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             ``default_up_weight`` scaled by how much sharper it is than the default.
         solids: the objects' templates (surface samples and distance grids): the yaws are then
             chosen so that the templates do not overlap (``config.overlap``); None: each on its own.
+        body_noise: the body fit's RMS 2D keypoint error over its keypoints' image extent
+            (dimensionless), which widens the body's priors (``config.body_noise_gain``); None: not.
     """
     boxes_2d = np.asarray(boxes_2d, dtype=np.float64).reshape(-1, 4)
     sizes = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
@@ -455,13 +469,25 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
         cam_priors = [camera]
         if body_up is not None:
             bp, br = pitch_roll_from_up(body_up)
+            ray = None
+            if config.body_prior_along_ray:
+                ray = tuple(float(v) for v in np.asarray(body_keypoints_cam, dtype=np.float64).mean(axis=0))
+            widen = config.body_noise_gain * (body_noise or 0.0)
+
+            def spread(sigma: float) -> float:
+                return math.hypot(sigma, widen)
+
             if is_standing(body_keypoints_cam, config.standing_straightness):
-                cam_priors.append(CameraPrior(bp, br, config.standing_pitch_sigma, config.body_roll_sigma))
+                cam_priors.append(CameraPrior(bp, br, spread(config.standing_pitch_sigma),
+                                              spread(config.body_roll_sigma), ray))
             else:
-                cam_priors.append(CameraPrior(bp, br, None, config.body_roll_sigma))
+                cam_priors.append(CameraPrior(bp, br, None, spread(config.body_roll_sigma), ray))
                 if body_root_up_cam is not None:
-                    rp, _ = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
-                    cam_priors.append(CameraPrior(rp, br, config.seated_pitch_sigma, None))
+                    rp, rr = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
+                    if ray is None:
+                        cam_priors.append(CameraPrior(rp, br, spread(config.seated_pitch_sigma), None))
+                    else:  # the root frame's own up, its lean along the ray
+                        cam_priors.append(CameraPrior(rp, rr, spread(config.seated_pitch_sigma), None, ray))
         centre, sizes, yaw, pitch, roll, floor_y, camera_cov = _boxes_on_floor(
             boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config,
             solids)

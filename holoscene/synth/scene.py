@@ -62,6 +62,11 @@ class SynthSceneConfig:
     #: intrinsics a reader assumes without one, ``Intrinsics.default_for_image``), as a photo
     #: without calibration gives them
     camera_given: bool = True
+    #: refuse a seat that leaves a sitter's lowest sole point more than this above the floor
+    #: (metres; a seat too high for the legs even with the toes down); None: keep it (the scene
+    #: benchmark's draws). The check's support band is 10 mm: a sitter whose feet hang above it
+    #: rests on its seat alone and tips (5 of the 20 stratified tuning sitters at 12-22 mm)
+    max_sole_gap_m: float | None = None
     #: what the body may sit on, rest a hand on, and what else stands in the room
     seats: tuple[str, ...] = SEATS
     tables: tuple[str, ...] = TABLES
@@ -263,11 +268,13 @@ def seat_on_surface(poser: _Poser, seat_xz: np.ndarray, seat_y: float, yaw: floa
     return placed(knee, foot)
 
 
-def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[torch.Tensor, float, np.ndarray] | None:
+def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float,
+                   max_sole_gap_m: float | None = None) -> tuple[torch.Tensor, float, np.ndarray] | None:
     """Seat the body on the object's seat, facing its front, feet on the floor
     (:func:`seat_on_surface`). Only a seat higher than the legs with the toes down leaves the
     feet in the air (benchmark seeds 0-29: two of the ten sitters, by 3.1 and 3.5 cm; with flat
-    feet all ten hung 6.6-15 cm above the floor).
+    feet all ten hung 6.6-15 cm above the floor); with ``max_sole_gap_m`` such a seat is refused
+    (None) when the lowest sole point stays more than that above the floor.
     """
     mesh = placed_mesh(obj.template, obj.centre, obj.size, obj.yaw)
     rot = yaw_matrix(torch.tensor(obj.yaw, dtype=torch.float64)).numpy()
@@ -277,9 +284,12 @@ def _place_sitting(poser: _Poser, obj: SynthObject, floor_y: float) -> tuple[tor
     if seat_y is None:
         return None
     pose, shift, _ = seat_on_surface(poser, seat_xz[[0, 2]], seat_y, obj.yaw, floor_y)
-    low = poser.world(pose, obj.yaw, shift)[:, 1].min()  # the model's own shift, as the scene uses
+    verts = poser.world(pose, obj.yaw, shift)  # the model's own shift, as the scene uses
+    low = verts[:, 1].min()
     if low < floor_y:
         shift[1] += floor_y - low
+    elif max_sole_gap_m is not None and verts[poser.regions["soles"], 1].min() - floor_y > max_sole_gap_m:
+        return None
     return pose, obj.yaw, shift
 
 
@@ -356,7 +366,7 @@ def _try_scene(rng: np.random.Generator, model: BodyModel, interaction: str, con
     shape = torch.tensor(sample_shape(model, rng), dtype=torch.float32)  # adults, as the body benchmark
     poser = _Poser(model, shape, pitch, roll)
     if interaction == "sit":
-        placed = _place_sitting(poser, anchor[0], floor_y)
+        placed = _place_sitting(poser, anchor[0], floor_y, config.max_sole_gap_m)
         if placed is None:
             return None
     else:
@@ -454,6 +464,8 @@ class StratifiedSceneConfig:
     objects_range: tuple[int, int] = (1, 5)
     camera_tries: int = 30
     scene_attempts: int = 8
+    #: see :attr:`SynthSceneConfig.max_sole_gap_m`: the ground truth must pass the check
+    max_sole_gap_m: float | None = 0.005
 
     def stratum_labels(self) -> dict[str, tuple[str, ...]]:
         """Every dimension of :attr:`StratifiedScene.strata` and its labels, in order."""
@@ -509,6 +521,7 @@ def sample_stratified_scene(seed: int, model: BodyModel,
         config = SynthSceneConfig(image_size=size, pitch_range=(pitch, pitch), roll_range=(roll, roll),
                                   height_range=(lo, hi), objects_range=cfg.objects_range, keypoint_noise_px=noise,
                                   attempts=cfg.scene_attempts, fov=math.radians(fov), camera_given=given,
+                                  max_sole_gap_m=cfg.max_sole_gap_m,
                                   seats=seats, tables=tables, furniture=furniture)
         scene = _draw_scene(rng, seed, model, interaction, config)
         if scene is None:
