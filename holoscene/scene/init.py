@@ -73,15 +73,19 @@ class SceneInitConfig:
     seated_pitch_sigma: float = 0.10
     #: the body's priors on the camera are on its up direction, sharp across the ray from the
     #: camera to the body and loose along it (``CameraPrior.ray``); False: on pitch and roll, as
-    #: if the body stood on the optical axis (the code before 2026-12-24)
-    body_prior_along_ray: bool = True
+    #: if the body stood on the optical axis. Off by default: with ``body_noise_gain`` 2.5 it took
+    #: the stratified tuning scenes' camera from 37.1 to 30.4 cm, pitch 4.25 -> 3.42, roll 3.02 ->
+    #: 1.80 deg, but the scene benchmark's training seeds 0-79 from 83.8 to 78.8 % passing the
+    #: physics check and 3D IoU 32.8 -> 31.9 (docs/experiments.md, 2026-12-24 "camera priors")
+    body_prior_along_ray: bool = False
     #: the body's spreads grow with its fit's noise: sigma = hypot(sigma, gain x the 2D fit's RMS
     #: keypoint error / the keypoints' image extent), radians per unit of that ratio; 0: fixed
     #: spreads. A body 150 px across fitted to 4 px (the residual ~3 px) widens 0.02 to 0.054
     #: rad. Stratified tuning seeds 0-59 (the initialiser's camera): 0 / 1 / 2.5 / 5 / 10 gave
     #: camera height 39.0 / 32.2 / 30.6 / 30.0 / 25.9 cm mean, roll 2.52 / 1.90 / 1.80 / 2.14 /
-    #: 2.47 deg, pitch 4.11 / 4.05 / 3.46 / 3.34 / 3.57 deg (docs/experiments.md)
-    body_noise_gain: float = 2.5
+    #: 2.47 deg, pitch 4.11 / 4.05 / 3.46 / 3.34 / 3.57 deg (with ``body_prior_along_ray``;
+    #: docs/experiments.md). Off by default for the same reason as ``body_prior_along_ray``
+    body_noise_gain: float = 0.0
     yaw_prior_cost: float = 0.5       #: floor solve: cost per radian of |yaw| (ties: face the camera)
     room_height_m: float = 2.6
     layout_margin_m: float = 0.3
@@ -363,6 +367,15 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
                               floor_y, intr, False, [], None, config.floor,
                               None if outline is None else np.repeat(outline, k, axis=0))
         own = cand.cost.reshape(o, k) + config.yaw_prior_cost * np.abs(yaws)[None]
+        finite = (np.isfinite(cand.centre).all(axis=1) & np.isfinite(cand.size).all(axis=1)
+                  & (cand.size > 0).all(axis=1)).reshape(o, k)
+        own = np.where(finite & np.isfinite(own), own, np.inf)
+        if not np.isfinite(own).any(axis=1).all():  # an object that no yaw could place at this camera
+            if round_ == 0:
+                raise FitError("scene init: no yaw candidate of an object stands on the floor (non-finite boxes)")
+            logger.warning("scene init: an object had no finite yaw candidate at pitch %.3f, roll %.3f; "
+                           "the last round's camera and boxes are kept", pitch, roll)
+            break
         best = own.argmin(axis=1)
         if solids is not None and o > 1 and config.overlap is not None:
             depth = candidate_overlaps(solids, torch.tensor(cand.centre).reshape(o, k, 3),

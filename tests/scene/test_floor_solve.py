@@ -118,3 +118,52 @@ def test_camera_covariance_is_the_least_squares_covariance_of_a_linear_model():
     np.testing.assert_allclose(cov, expected, rtol=1e-9)
     # a parameter the objective does not see: no covariance
     assert camera_covariance(lambda p: objective(p[:3]), torch.tensor([*fit, 0.0]), slice(0, 2)) is None
+
+
+def _camera_only(priors):
+    return solve_on_floor(np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2)), np.ones((0, 3)),
+                          PITCH, ROLL, FLOOR, INTR, True, priors, None, FloorSolveConfig())
+
+
+def _leaned_up(lean_rad: float, body_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World up leaned by ``lean_rad`` toward the camera about the floor axis across the ray to
+    ``body_world``, and that ray, both in the camera frame."""
+    from scipy.spatial.transform import Rotation
+
+    rot = world_from_cam(PITCH, ROLL).numpy()
+    flat = body_world * np.array([1.0, 0.0, 1.0])
+    axis = np.cross([0.0, 1.0, 0.0], flat / np.linalg.norm(flat))
+    up_world = Rotation.from_rotvec(lean_rad * axis).apply([0.0, 1.0, 0.0])
+    return rot.T @ up_world, rot.T @ body_world
+
+
+def test_an_up_prior_along_the_optical_axis_is_the_pitch_and_roll_prior():
+    """On the axis, the elevation toward the ray is minus the pitch and the direction seen
+    along it is the roll: both forms give one solution."""
+    default = CameraPrior(0.15, 0.0, 0.15, 0.05)
+    body = (PITCH + 0.06, ROLL - 0.02, 0.10, 0.02)
+    plain = _camera_only([default, CameraPrior(*body)])
+    on_axis = _camera_only([default, CameraPrior(*body, ray=(0.0, 0.0, 1.0))])
+    assert abs(plain.pitch - on_axis.pitch) < 1e-7 and abs(plain.roll - on_axis.roll) < 1e-7
+    assert abs(plain.roll - (ROLL - 0.02)) > 1e-3  # (both priors acted: the answer is neither's alone)
+
+
+def test_a_body_leaning_along_its_own_ray_off_the_axis_does_not_roll_the_camera():
+    """A body 40 degrees to the side leans 15 degrees toward the camera (the lean a 2D fit
+    hardly sees): read as pitch and roll, that lean rolls the camera by degrees; along its ray
+    the sharp roll spread holds the true roll."""
+    body_world = np.array([3.0, FLOOR + 0.9, -3.6])  # 40 degrees off the optical axis
+    up_cam, ray_cam = _leaned_up(math.radians(15.0), body_world)
+    bp, br = pitch_roll_from_up(up_cam)
+    assert abs(br - ROLL) > math.radians(8)  # the lean shows in the angles as a roll
+    default = CameraPrior(PITCH, ROLL, 0.15, 0.05)
+    # the sharp spread alone (a non-standing body's prior: nothing on the lean)
+    angles = _camera_only([default, CameraPrior(bp, br, None, 0.02)])
+    along = _camera_only([default, CameraPrior(bp, br, None, 0.02, ray=tuple(ray_cam))])
+    assert abs(angles.roll - ROLL) > math.radians(6)
+    assert abs(along.roll - ROLL) < math.radians(0.05) and abs(along.pitch - PITCH) < math.radians(0.05)
+    # with the loose spread on the lean too, the lean moves the camera a little, in both angles
+    # (off the axis, leaning along the ray is a turn about pitch and roll), far less than 0.02
+    angles = _camera_only([default, CameraPrior(bp, br, 0.10, 0.02)])
+    along = _camera_only([default, CameraPrior(bp, br, 0.10, 0.02, ray=tuple(ray_cam))])
+    assert abs(along.roll - ROLL) < 0.5 * abs(angles.roll - ROLL)

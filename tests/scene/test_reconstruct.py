@@ -403,3 +403,15 @@ def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(
     kept = reconstruct(detections, model, replace(FAST, joint=joint),
                        body_result=BodyFitResult((winner(0.06),), FAST.body, 0.0))
     assert kept.stage2_log["pose_from_scene"] is None and kept.stage2_log["support"] == "feet"
+
+
+def test_fit_noise_is_the_rms_keypoint_error_over_the_keypoints_extent():
+    from types import SimpleNamespace
+
+    from holoscene.reconstruct import fit_noise
+
+    uv = np.array([[100.0, 100.0], [130.0, 140.0], [160.0, 180.0], [0.0, 0.0]])
+    err = np.array([3.0, 4.0, 0.0, np.nan])  # the last keypoint was not detected: not counted
+    fit = SimpleNamespace(keypoint_error_px=err, keypoints2d=uv)
+    assert fit_noise(fit) == pytest.approx(math.sqrt(25.0 / 3.0) / 100.0)
+    assert fit_noise(SimpleNamespace(keypoint_error_px=np.full(4, np.nan), keypoints2d=uv)) is None
