@@ -347,39 +347,36 @@ def print_stratified(rows: dict[str, list[dict]]) -> dict[str, dict[str, float]]
     then all): Stage I's and the full row's 3D IoU, the full row's camera height error (cm, mean and
     median), pitch and roll error (deg), PJE of Stage I and full (mm), 2D keypoint error (px),
     physics check pass and hard-failure-free shares (%) and the ground truth's pass share.
-    Returns {dimension: {label: full camera height error}} for the targets."""
+    Returns {(dimension, label): (full camera height error, Stage I 3D IoU, full 3D IoU)} of
+    every stratum with scenes, for :func:`print_targets`."""
     full = rows["full"]
     header = (f"{'stratum':<16}{'n':>4}{'IoU I':>9}{'IoU II':>9}{'h cm':>9}{'h med':>9}{'pitch':>9}{'roll':>9}"
               f"{'PJE I':>9}{'PJE II':>9}{'2D px':>9}{'pass%':>9}{'hardf%':>9}{'GT ok%':>9}")
-    heights: dict[str, dict[str, float]] = {}
+    per_stratum: dict[tuple[str, str], tuple[float, float, float]] = {}
     for dim, labels in StratifiedSceneConfig().stratum_labels().items():
         print(f"\nby {dim}\n{header}")
-        heights[dim] = {}
         for label in labels:
             idx = [i for i, r in enumerate(full) if r["strata"][dim] == label]
             if not idx:
                 continue
             print(f"{label:<16}" + _strat_cells(rows, idx))
-            heights[dim][label] = float(np.mean([full[i]["height_cm"] for i in idx]))
+            per_stratum[dim, label] = tuple(float(np.mean([rows[row][i][key] for i in idx]))
+                                            for row, key in (("full", "height_cm"), ("Stage I only", "iou3d"),
+                                                             ("full", "iou3d")))
         print(f"{'all':<16}" + _strat_cells(rows, list(range(len(full)))))
-    return heights
+    return per_stratum
 
 
-def print_targets(rows: dict[str, list[dict]], heights: dict[str, dict[str, float]]) -> None:
-    """Issue 17's targets for scenes (held-out seeds, detections without a tilt), met or not."""
-    full, s1 = rows["full"], rows["Stage I only"]
+def print_targets(rows: dict[str, list[dict]], per_stratum: dict[tuple[str, str], tuple[float, float, float]]) -> None:
+    """Issue 17's targets for scenes (held-out seeds, detections without a tilt), met or not;
+    ``per_stratum`` as :func:`print_stratified` returns it."""
+    full = rows["full"]
     h = float(np.mean([r["height_cm"] for r in full]))
-    worst_dim, worst_label, worst = max(((d, lab, v) for d, per in heights.items() for lab, v in per.items()),
-                                        key=lambda t: t[2])
+    (worst_dim, worst_label), (worst, _, _) = max(per_stratum.items(), key=lambda kv: kv[1][0])
     pitch = float(np.mean([r["pitch_deg"] for r in full]))
     roll = float(np.mean([r["roll_deg"] for r in full]))
     iou = float(np.mean([r["iou3d"] for r in full]))
-    behind = []
-    for dim, labels in StratifiedSceneConfig().stratum_labels().items():
-        for label in labels:
-            idx = [i for i, r in enumerate(full) if r["strata"][dim] == label]
-            if idx and np.mean([full[i]["iou3d"] for i in idx]) < np.mean([s1[i]["iou3d"] for i in idx]):
-                behind.append(f"{dim} {label}")
+    behind = [f"{dim} {label}" for (dim, label), (_, iou1, iou2) in per_stratum.items() if iou2 < iou1]
 
     def met(ok: bool) -> str:
         return "met" if ok else "NOT met"

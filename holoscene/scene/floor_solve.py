@@ -222,12 +222,10 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
             return total
         for i, value, sigma in angle_priors:
             total = total + _soft_l1((c[i] - value) / sigma)
-        if up_priors:
-            normal = _floor_normal_cam(c[0], c[1])
-            for frame, i, target, sigma in up_priors:
-                total = total + _soft_l1((ray_angles(normal, frame)[i] - target) / sigma)
+        up = _floor_normal_cam(c[0], c[1])
+        for frame, i, target, sigma in up_priors:
+            total = total + _soft_l1((ray_angles(up, frame)[i] - target) / sigma)
         if foot is not None:
-            up = _floor_normal_cam(c[0], c[1])
             # the floor is {x : up . x = floor_y}; the foot's ray meets it at t * foot
             along = (up * foot).sum()
             if float(along.detach()) < -1e-6:

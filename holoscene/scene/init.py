@@ -496,11 +496,9 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             else:
                 cam_priors.append(CameraPrior(bp, br, None, spread(config.body_roll_sigma), ray))
                 if body_root_up_cam is not None:
+                    # the root frame's own up: its pitch (its roll unused without a ray)
                     rp, rr = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
-                    if ray is None:
-                        cam_priors.append(CameraPrior(rp, br, spread(config.seated_pitch_sigma), None))
-                    else:  # the root frame's own up, its lean along the ray
-                        cam_priors.append(CameraPrior(rp, rr, spread(config.seated_pitch_sigma), None, ray))
+                    cam_priors.append(CameraPrior(rp, rr, spread(config.seated_pitch_sigma), None, ray))
         centre, sizes, yaw, pitch, roll, floor_y, camera_cov = _boxes_on_floor(
             boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config,
             solids)

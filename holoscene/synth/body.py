@@ -433,13 +433,14 @@ class StratifiedConfig:
         """Every dimension of :class:`Strata` -> its labels in table order."""
         return {"pose": self.pose_classes, "size": self.size_bin_names,
                 "noise": tuple(f"{x:g}px" for x in self.noise_levels_px), "camera": ("given", "not given"),
-                "legs": ("visible", "occluded"), "swap": ("none", "swapped"), "fov": _FOV_BIN_LABELS,
-                "pitch": _PITCH_BIN_LABELS}
+                "legs": ("visible", "occluded"), "swap": ("none", "swapped"), "fov": FOV_BINS[1],
+                "pitch": PITCH_BINS[1]}
 
 
 #: Bins of the horizontal field of view and the pitch (degrees): upper edges of all but the last.
-_FOV_BIN_EDGES, _FOV_BIN_LABELS = (55.0, 70.0), ("40-55deg", "55-70deg", "70-90deg")
-_PITCH_BIN_EDGES, _PITCH_BIN_LABELS = (10.0, 20.0), ("<10deg", "10-20deg", ">20deg")
+#: (inner edges, labels) of the binned strata (degrees), shared with the stratified scenes
+FOV_BINS = ((55.0, 70.0), ("40-55deg", "55-70deg", "70-90deg"))
+PITCH_BINS = ((10.0, 20.0), ("<10deg", "10-20deg", ">20deg"))
 
 
 @dataclass(frozen=True)
@@ -493,7 +494,9 @@ class StratifiedBody:
     legs_occluded: bool
 
 
-def _bin_label(value: float, edges: tuple[float, ...], labels: tuple[str, ...]) -> str:
+def bin_label(value: float, bins: tuple[tuple[float, ...], tuple[str, ...]]) -> str:
+    """The label of the bin (``(inner edges, labels)``, e.g. :data:`FOV_BINS`) ``value`` falls in."""
+    edges, labels = bins
     return labels[int(np.searchsorted(np.asarray(edges), value, side="right"))]
 
 
@@ -697,8 +700,8 @@ def _stratified_result(model: BodyModel, seed: int, cfg: StratifiedConfig, param
                     camera="given" if camera_given else "not given",
                     legs="occluded" if legs_occluded else "visible",
                     swap="swapped" if obs.swapped else "none",
-                    fov=_bin_label(fov, _FOV_BIN_EDGES, _FOV_BIN_LABELS),
-                    pitch=_bin_label(math.degrees(pitch), _PITCH_BIN_EDGES, _PITCH_BIN_LABELS))
+                    fov=bin_label(fov, FOV_BINS),
+                    pitch=bin_label(math.degrees(pitch), PITCH_BINS))
     return StratifiedBody(seed=seed, body=body, observation=obs, strata=strata, roll_rad=roll,
                           camera_height_m=height, fov_deg=fov, person_height_px=person_px,
                           camera_given=camera_given, legs_occluded=legs_occluded)

@@ -27,7 +27,13 @@ from holoscene.metrics import body_object_penetration
 from holoscene.scene.categories import CATEGORIES
 from holoscene.scene.sdf import yaw_matrix
 from holoscene.scene.templates import builtin_templates
-from holoscene.synth.body import sample_shape
+from holoscene.synth.body import (
+    FOV_BINS,
+    PITCH_BINS,
+    bin_label,
+    sample_shape,
+    stratified_intrinsics,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -54,10 +60,10 @@ class SynthSceneConfig:
     keypoint_noise_px: float = 3.0
     max_gt_penetration_m: float = 0.01  #: exact mesh depth; the check sees convex parts, a few mm more
     attempts: int = 40
-    #: horizontal field of view (radians) of the true camera: f = (width / 2) / tan(fov / 2),
+    #: horizontal field of view (degrees) of the true camera: f = (width / 2) / tan(fov / 2),
     #: square pixels, principal point centred; None: ``Intrinsics.default_for_image`` (f = the
     #: image diagonal, 43.6 degrees at 640 x 480)
-    fov: float | None = None
+    fov_deg: float | None = None
     #: the detections carry the true camera; False: none (``camera_given`` False and the
     #: intrinsics a reader assumes without one, ``Intrinsics.default_for_image``), as a photo
     #: without calibration gives them
@@ -74,11 +80,9 @@ class SynthSceneConfig:
 
     def intrinsics(self) -> Intrinsics:
         """The true camera of a scene drawn with this configuration."""
-        w, h = self.image_size
-        if self.fov is None:
-            return Intrinsics.default_for_image(w, h)
-        f = 0.5 * w / math.tan(0.5 * self.fov)
-        return Intrinsics(fx=f, fy=f, cx=w / 2.0, cy=h / 2.0, width=int(w), height=int(h))
+        if self.fov_deg is None:
+            return Intrinsics.default_for_image(*self.image_size)
+        return stratified_intrinsics(self.image_size, self.fov_deg)
 
 
 @dataclass(frozen=True)
@@ -476,10 +480,9 @@ class StratifiedSceneConfig:
                 "image": tuple(f"{w}x{h}" for w, h in self.image_sizes), "objects": OBJECT_BINS[1]}
 
 
-#: (inner edges, labels) of the binned strata (degrees; objects: count)
-PITCH_BINS = ((10.0, 20.0), ("<10deg", "10-20deg", ">20deg"))
+#: (inner edges, labels) of the binned strata beside the body benchmark's FOV_BINS and
+#: PITCH_BINS (degrees; objects: count)
 ROLL_BINS = ((3.0,), ("|roll|<3deg", "|roll|>=3deg"))
-FOV_BINS = ((55.0, 70.0), ("40-55deg", "55-70deg", "70-90deg"))
 OBJECT_BINS = ((2.5,), ("1-2", "3-5"))
 
 
@@ -490,11 +493,6 @@ class StratifiedScene:
 
     scene: SynthScene
     strata: dict[str, str]
-
-
-def _bin(value: float, bins: tuple[tuple[float, ...], tuple[str, ...]]) -> str:
-    edges, labels = bins
-    return labels[int(np.searchsorted(np.asarray(edges), value, side="right"))]
 
 
 def stratified_scene_labels(seed: int, cfg: StratifiedSceneConfig = StratifiedSceneConfig()) -> tuple[str, int, bool]:
@@ -520,7 +518,7 @@ def sample_stratified_scene(seed: int, model: BodyModel,
         noise = float(cfg.noise_levels_px[int(rng.integers(len(cfg.noise_levels_px)))])
         config = SynthSceneConfig(image_size=size, pitch_range=(pitch, pitch), roll_range=(roll, roll),
                                   height_range=(lo, hi), objects_range=cfg.objects_range, keypoint_noise_px=noise,
-                                  attempts=cfg.scene_attempts, fov=math.radians(fov), camera_given=given,
+                                  attempts=cfg.scene_attempts, fov_deg=fov, camera_given=given,
                                   max_sole_gap_m=cfg.max_sole_gap_m,
                                   seats=seats, tables=tables, furniture=furniture)
         scene = _draw_scene(rng, seed, model, interaction, config)
@@ -528,9 +526,10 @@ def sample_stratified_scene(seed: int, model: BodyModel,
             continue
         strata = {"interaction": interaction, "room": room,
                   "camera height": f"{lo:.1f}-{hi:.1f}m", "camera": "given" if given else "not given",
-                  "pitch": _bin(math.degrees(pitch), PITCH_BINS), "roll": _bin(abs(math.degrees(roll)), ROLL_BINS),
-                  "fov": _bin(fov, FOV_BINS), "noise": f"{noise:g}px", "image": f"{size[0]}x{size[1]}",
-                  "objects": _bin(len(scene.objects), OBJECT_BINS)}
+                  "pitch": bin_label(math.degrees(pitch), PITCH_BINS),
+                  "roll": bin_label(abs(math.degrees(roll)), ROLL_BINS),
+                  "fov": bin_label(fov, FOV_BINS), "noise": f"{noise:g}px", "image": f"{size[0]}x{size[1]}",
+                  "objects": bin_label(len(scene.objects), OBJECT_BINS)}
         return StratifiedScene(scene, strata)
     raise RuntimeError(f"no valid stratified scene in {cfg.camera_tries} camera draws (seed {seed})")
 

@@ -53,3 +53,49 @@ def test_diverging_floor_solve_keeps_a_finite_level_camera(caplog, monkeypatch, 
     assert np.all(np.isfinite(init.centre)) and np.all(init.size > 0.05) and np.all(init.size < 5.0)
     assert abs(init.pitch) < 0.6 and abs(init.roll) < 0.2
     assert -3.0 < init.floor_y < -0.3
+
+
+def _two_boxes():
+    from holoscene.camera import Intrinsics
+
+    intr = Intrinsics.default_for_image(640, 480)
+    boxes = np.array([[100.0, 250.0, 220.0, 400.0], [380.0, 220.0, 560.0, 380.0]])
+    sizes = np.array([[0.56, 0.84, 0.58], [1.36, 0.70, 0.86]])
+    return boxes, sizes, intr
+
+
+def _nan_candidates(monkeypatch, from_round: int):
+    """Make the camera-fixed yaw-candidate solves (many rows) non-finite from the given round on."""
+    import holoscene.scene.init as init_module
+
+    real, calls = init_module.solve_on_floor, {"candidates": 0}
+
+    def broken(*args, **kwargs):
+        sol = real(*args, **kwargs)
+        if not args[9] and len(args[0]) > 2:  # camera fixed, every yaw of every object
+            calls["candidates"] += 1
+            if calls["candidates"] > from_round:
+                return replace(sol, size=np.full_like(sol.size, np.nan))
+        return sol
+
+    monkeypatch.setattr(init_module, "solve_on_floor", broken)
+
+
+def test_no_finite_yaw_candidate_in_the_first_round_is_a_fit_error(monkeypatch):
+    from holoscene.errors import FitError
+
+    _nan_candidates(monkeypatch, from_round=0)
+    boxes, sizes, intr = _two_boxes()
+    with pytest.raises(FitError, match="no yaw candidate of an object stands on the floor"):
+        initialise_scene(boxes, sizes, intr, None, None, None, SceneInitConfig())
+
+
+def test_no_finite_yaw_candidate_in_a_later_round_keeps_the_first_rounds_scene(monkeypatch, caplog):
+    boxes, sizes, intr = _two_boxes()
+    one_round = initialise_scene(boxes, sizes, intr, None, None, None, replace(SceneInitConfig(), floor_rounds=1))
+    _nan_candidates(monkeypatch, from_round=1)
+    with caplog.at_level("WARNING", logger="holoscene.scene.init"):
+        init = initialise_scene(boxes, sizes, intr, None, None, None, SceneInitConfig())
+    assert "no finite yaw candidate" in caplog.text
+    assert init.pitch == one_round.pitch and init.floor_y == one_round.floor_y
+    np.testing.assert_allclose(init.centre, one_round.centre)
