@@ -227,6 +227,12 @@ class JointFitConfig:
     #: ``sole_flat``; docs/experiments.md)
     lean_after_settle: bool = True
     lean_margin_m: float | None = 0.04
+    #: each lean pass starts from, and is judged on, the body as the settle's last moves leave it
+    #: (legs levelled, rescaled onto the floor: :func:`_onto_floor`), not the body before them:
+    #: a lean that sinks one foot 23 mm reads a polygon the levelled legs then take away
+    #: (training seed 29: 28 mm inside before, 92 mm outside after). False: the lean passes
+    #: first, the last moves once after them (the code before 2026-12-24)
+    lean_from_final: bool = True
     lean_passes: int = 3  #: lean and plant this many times (the planted feet change the polygon)
     #: at most this much lean over the passes (degrees): a true body leans 0.2-1.7 degrees from
     #: where its image puts it, the fits 2-10; training seed 4 (a sitter fitted as crouching, no
@@ -913,6 +919,23 @@ def _rotvec(matrix: torch.Tensor) -> torch.Tensor:
     return torch.as_tensor(Rotation.from_matrix(matrix.numpy()).as_rotvec())
 
 
+def _onto_floor(body: _Body, state: SceneState, config: JointFitConfig, intr: Intrinsics | None) -> float:
+    """The settle's last moves of a body on its feet: with ``intr``, its legs levelled
+    (:func:`_level_feet`, when ``level_feet``); then rescaled about the camera onto the floor
+    (:func:`both_feet_target`, unless :func:`settle_needed` says it rests already). Returns the
+    rescale's factor (1 when none)."""
+    floor = float(state.floor_y)
+    if intr is not None and config.level_feet and config.both_feet_high_m is not None:
+        _level_feet(body, state, config, intr)
+    target = config.support_target_m
+    lows = _feet_lowest(body, floor)
+    if config.both_feet_high_m is not None:
+        target = both_feet_target(lows, target, config.both_feet_high_m, config.floor_tolerance_m)
+    if not settle_needed(lows, target, config):
+        return 1.0
+    return _rescale_onto_floor(body, floor, config, lowest=1, target_m=target, passes=2)
+
+
 def both_feet_target(feet_lowest_m: tuple[float, float], target_m: float, high_m: float, below_m: float) -> float:
     """Where to put a standing body's lowest sole point (metres over the floor) so that both
     feet rest on it: ``target_m``, unless the other foot's lowest point, ``feet_lowest_m``'s
@@ -1289,31 +1312,34 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
         _refresh(b, state, config)
         evaluations += _body_step(b, state, replace(config, body_iterations=config.settle_iterations))
         body_s += time.perf_counter() - t
+    finished = False
     if (b is not None and config.settle and config.lean_after_settle and b.support == "feet" and b.subset_foot is not None
             and not b.mode.startswith("sitting")):  # a sitter with no seat found is not leant onto its feet
         t = time.perf_counter()
-        best = (support_depth(b, state, config.support_band_m), b.params, 0.0)
+        if config.lean_from_final:
+            settle = _onto_floor(b, state, config, intr)
+            finished = True
+        best = (support_depth(b, state, config.support_band_m), b.params, 0.0, settle)
         for _ in range(config.lean_passes):
             budget = math.radians(max(config.lean_max_deg - lean_deg, 0.0))
             angle = _lean(b, state, config.lean_margin_m, config.support_band_m, budget,
                           math.radians(config.lean_side_max_deg), config.lean_object_allowance_m)
+            if finished and angle == 0.0:
+                break
             lean_deg += math.degrees(angle)
             logger.debug("stage II: body leant %.1f deg over its feet, feet planted (objective %.3g)",
                          math.degrees(angle), _plant_feet(b, state, config))
+            if finished:
+                settle = _onto_floor(b, state, config, intr)
             depth = support_depth(b, state, config.support_band_m)
             if depth > best[0]:
-                best = (depth, b.params, lean_deg)
-        _, b.params, lean_deg = best  # the pass that left the centre of mass deepest inside
-        if config.level_feet and config.both_feet_high_m is not None:
+                best = (depth, b.params, lean_deg, settle)
+        _, b.params, lean_deg, settle = best  # the pass that left the centre of mass deepest inside
+        if not finished and config.level_feet and config.both_feet_high_m is not None:
             _level_feet(b, state, config, intr)
         body_s += time.perf_counter() - t
-    if b is not None and config.settle and b.support == "feet":
-        target = config.support_target_m
-        lows = _feet_lowest(b, float(state.floor_y))
-        if config.both_feet_high_m is not None:
-            target = both_feet_target(lows, target, config.both_feet_high_m, config.floor_tolerance_m)
-        if settle_needed(lows, target, config):
-            settle = _rescale_onto_floor(b, float(state.floor_y), config, lowest=1, target_m=target, passes=2)
+    if b is not None and config.settle and b.support == "feet" and not finished:
+        settle = _onto_floor(b, state, config, None)
     t = time.perf_counter()
     room = _make_room(b, state, intr, config, seat_object if b is not None and b.support == "seat" else None)
     scene_s += time.perf_counter() - t

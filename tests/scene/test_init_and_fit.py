@@ -498,6 +498,45 @@ def test_level_feet_brings_a_raised_foot_down_to_the_other_with_the_legs_alone(a
     assert level == 0.0
 
 
+def test_onto_floor_levels_the_legs_then_rescales_both_feet_into_the_band(anny_body):
+    from holoscene.body.model import standing_rest
+    from holoscene.fit_joint import _feet_lowest, _make_body, _onto_floor
+
+    model = anny_body
+    params = standing_rest(model, torch.zeros(model.num_shape))
+    up = torch.as_tensor(root_up(model, params), dtype=torch.float32)
+    rot = _rotation_taking(up, torch.tensor([0.0, 1.0, 0.0]))
+    pose = params.body_pose.clone()  # the left foot 1-5 cm up, as a lean leaves it
+    pose[0, model.free_bones.index("upperleg01.L"), 0] -= math.radians(20)
+    pose[0, model.free_bones.index("lowerleg01.L"), 0] += math.radians(40)
+    config = JointFitConfig()
+    intr = Intrinsics(fx=900.0, fy=900.0, cx=320.0, cy=240.0, width=640, height=480)
+
+    def sunk_body():
+        body = _make_body(model, params.with_(body_pose=pose), None, rot, config)
+        body.params = body.params.with_(transl=body.params.transl + rot.T @ torch.tensor([0.0, 0.0, -3.5]))
+        return body
+
+    floor = min(_feet_lowest(sunk_body(), 0.0)) + 0.02  # the lower foot 20 mm into the floor
+    state = SimpleNamespace(floor_y=torch.tensor(floor))
+    body = sunk_body()
+    factor = _onto_floor(body, state, config, intr)
+    lows = _feet_lowest(body, floor)
+    assert factor < 0.995  # nearer the camera: up out of the floor
+    assert -config.floor_tolerance_m <= min(lows) <= config.support_target_m + 1e-4
+    assert max(lows) <= config.both_feet_high_m + 1e-4  # both feet in the check's band
+    unlevelled = sunk_body()  # no intrinsics: the rescale alone, which keeps the feet's difference
+    _onto_floor(unlevelled, state, config, None)
+    lows = _feet_lowest(unlevelled, floor)
+    assert abs(lows[0] - lows[1]) > 0.012
+    assert min(lows) == pytest.approx(-config.floor_tolerance_m, abs=1.5e-3)  # pressed in to split it
+    resting = _make_body(model, params, None, rot, config)  # both feet 1 mm up: left as it is
+    before = resting.params
+    state_resting = SimpleNamespace(floor_y=torch.tensor(min(_feet_lowest(resting, 0.0)) - 0.001))
+    assert _onto_floor(resting, state_resting, config, intr) == 1.0
+    assert resting.params is before
+
+
 def test_settle_leaves_a_body_resting_within_the_floor_tolerance():
     from holoscene.fit_joint import settle_needed
 
