@@ -1330,7 +1330,7 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
             logger.debug("stage II: body leant %.1f deg over its feet, feet planted (objective %.3g)",
                          math.degrees(angle), _plant_feet(b, state, config))
             if finished:
-                settle = _onto_floor(b, state, config, intr)
+                settle *= _onto_floor(b, state, config, intr)  # the log's factor: all of them so far
             depth = support_depth(b, state, config.support_band_m)
             if depth > best[0]:
                 best = (depth, b.params, lean_deg, settle)
