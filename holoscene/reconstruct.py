@@ -216,7 +216,7 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
                             None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
                             None if fit is None or model is None else root_up(model, fit.params),
                             _tilt_prior(detections), _solids(templates, config.stage1.sdf_resolution),
-                            None if fit is None else fit_noise(fit))
+                            None if fit is None or not config.init.body_noise_gain else fit_noise(fit))
     sources = ["detection"] * len(cats)
     grown = None if fit is None or model is None else _with_inferred_seat(init, fit, model, config.seat,
                                                                           detections.intrinsics)
