@@ -256,7 +256,7 @@ def run_warp(first_set: Path | None) -> dict:
     import numpy as np
 
     from holoscene.camera import Intrinsics
-    from holoscene.detect.lines import detect_segments
+    from holoscene.detect.lines import detect_segments_multiscale
     from holoscene.detect.vanishing import camera_from_segments
     from holoscene.synth.rotated_photo import (
         rotate_photo,
@@ -272,19 +272,21 @@ def run_warp(first_set: Path | None) -> dict:
         kind = "rendered" if name.startswith("rendered") else "real"
         h, w = rgb.shape[:2]
         intr = Intrinsics.default_for_image(w, h)
-        before = camera_from_segments(detect_segments(rgb), intr, True)
+        before = camera_from_segments(detect_segments_multiscale(rgb), intr, True)
         for dp, dr in ROTATIONS_DEG:
             rot = tilt_rotation(math.radians(dp), math.radians(dr))
             if before is None:
                 gave_up[kind] += 1
                 continue
             turned, valid = rotate_photo(rgb, intr, rot)
-            after = camera_from_segments(segments_inside(detect_segments(turned), valid), intr, True)
+            after = camera_from_segments(segments_inside(detect_segments_multiscale(turned), valid), intr, True)
             if after is None:
                 gave_up[kind] += 1
                 continue
             want = rotated_tilt(before.pitch, before.roll, rot)
             rows[kind].append((abs(math.degrees(after.pitch - want[0])), abs(math.degrees(after.roll - want[1]))))
+            print(f"  warp {name} d pitch {dp:+.0f} d roll {dr:+.0f}: error {rows[kind][-1][0]:.2f} / "
+                  f"{rows[kind][-1][1]:.2f} deg", file=sys.stderr)
         print(f"  warp {name}: " + ("gave up on the original" if before is None else "done"), file=sys.stderr)
     out = {}
     for kind, found in rows.items():

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from PIL import Image
@@ -286,6 +286,36 @@ def detect_segments(rgb: np.ndarray, config: SegmentConfig = SegmentConfig()) ->
     order = np.argsort(-lengths, kind="stable")[: config.max_segments]
     logger.debug("segments: %d (of %d regions)", len(order), n_a + n_b)
     return Segments(ends[order].astype(np.float64), strength[order].astype(np.float64))
+
+
+def detect_segments_multiscale(rgb: np.ndarray, config: SegmentConfig = SegmentConfig(),
+                               coarse_sides: tuple[int, ...] = (320,)) -> Segments:
+    """:func:`detect_segments` at ``config.max_working_side`` and again at each coarser working
+    side (``min_length`` and ``min_piece_length`` scaled with it), all segments together, longest
+    first. A soft edge (a wall's shaded junction with the ceiling, a blurred floor line) spreads
+    its gradient over more pixels than the fine pass's threshold allows; halved, it is sharp
+    enough. The same edge found at both scales counts twice, as a longer edge counts more.
+
+    Args:
+        rgb: (H, W, 3) uint8 RGB image. config: the fine pass's thresholds.
+        coarse_sides: longer sides (px) of the coarser passes; those not under three quarters of
+            the fine pass's working size (a small image) are skipped.
+
+    Raises:
+        InputError: field "image" when ``rgb`` is not an (H, W, 3) uint8 array.
+    """
+    found = [detect_segments(rgb, config)]
+    fine = min(config.max_working_side, max(rgb.shape[:2]))
+    for side in coarse_sides:
+        if side < 0.75 * fine:
+            k = side / fine
+            found.append(detect_segments(rgb, replace(config, max_working_side=side, min_length=config.min_length * k,
+                                                       min_piece_length=config.min_piece_length * k)))
+    ends = np.concatenate([f.endpoints for f in found])
+    strength = np.concatenate([f.strength for f in found])
+    d = ends[:, 2:] - ends[:, :2]
+    order = np.argsort(-np.hypot(d[:, 0], d[:, 1]), kind="stable")
+    return Segments(ends[order], strength[order])
 
 
 def drop_inside(segments: Segments, boxes: np.ndarray) -> Segments:

@@ -9,19 +9,31 @@ when the caller does not give it.
 
 Steps of :func:`camera_from_segments`:
 
-1. Vertical vanishing point, found in the image (it does not depend on the focal length):
-   hypotheses from pairs of the longest near-vertical segments and from single segments (a
-   level camera), each scored by the length of the segments that point at it within
-   ``inlier_deg`` (a truncated quadratic vote); the best is refined by weighted least squares
-   on its inliers (the point nearest, algebraically, to all their lines).
-2. Focal length (only when not given): horizontal vanishing points among the other segments,
-   found the same way; the direction of one is perpendicular to up, which fixes the focal
-   length (a level camera's vertical point is at infinity: its pitch does not depend on it).
-3. Pitch and roll from ``K^-1 V``, their spread from the least-squares fit's covariance, a floor
-   for what the fit does not see, and the focal length's own spread.
+1. Vanishing points, found in the image (they do not depend on the focal length): hypotheses
+   from pairs of the longest segments and from single segments (a point at infinity), each
+   scored by the length of the segments that point at it within ``inlier_deg`` (a truncated
+   quadratic vote); the best is refined by weighted least squares on its inliers (the point
+   nearest, algebraically, to all their lines). The strongest near-vertical point is sought
+   this way, and ``manhattan_points`` points greedily among all segments.
+2. Hypotheses of up: the vertical point; each of the points taken as the vertical one; each
+   pair of strong points whose directions are perpendicular taken as the floor plan's two
+   directions (up = their cross product: the horizon is the line through them). Without a given
+   focal length, each hypothesis brings its own: from a horizontal point perpendicular to the
+   vertical one, or the one that makes the pair perpendicular.
+3. Each hypothesis is scored by the segments a Manhattan room would explain with it: the
+   near-vertical segments pointing at up's vanishing point, and the vanishing points whose
+   directions are perpendicular to up (``horizontal_tol_deg``). Verticals must confirm it
+   (``min_inliers``, ``min_inlier_share``). The best explains the most length. A slanted family
+   (a rail, a leaning shelf) longer than the room's verticals wins step 1 but not this: the
+   room's verticals and floor-plan families together explain more.
+4. Up (and, without a given focal length, the focal length) by least squares on the chosen
+   segments' interpretation planes (:func:`_fit_up`); pitch and roll from it, their spread from
+   the fit's sandwich covariance scaled by ``sigma_scale``, a floor for what the fit does not
+   see, and a default focal length's own spread.
 
-Returns None when the lines are weak (too few inliers, too little inlier length, or a spread
-above ``max_sigma_deg``): the caller then keeps the camera the scene gives.
+Returns None when the lines are weak (no hypothesis confirmed by enough verticals, too little
+inlier length, or a spread above ``max_sigma_deg``): the caller then keeps the camera the
+scene gives.
 
 Frames and units: pixels (u right, v down) for the image; the OpenCV camera frame and the
 pitch/roll conventions of :mod:`holoscene.camera`; angles in radians unless a name ends in
@@ -35,9 +47,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from holoscene.camera import Intrinsics, pitch_roll_from_up
-from holoscene.detect.lines import SegmentConfig, Segments, detect_segments, drop_inside
+from holoscene.detect.lines import SegmentConfig, Segments, detect_segments_multiscale, drop_inside
 
 logger = logging.getLogger(__name__)
 
@@ -69,8 +82,11 @@ class VanishingConfig:
     min_inlier_share: float = 0.35
     #: refinement rounds (inliers re-selected around the refined point)
     refine_rounds: int = 3
-    #: largest accepted spread of pitch or roll (degrees): beyond it the scene's camera is better
-    max_sigma_deg: float = 6.0
+    #: largest accepted spread of pitch or roll (degrees): the scene initialiser's default pitch
+    #: prior (0.15 rad), beyond which the lines say less than the prior they replace. (6 degrees
+    #: while the spread was the plain least-squares one, which came out about 0.55 of the true
+    #: scatter; with the sandwich spread 6 gave up on one more of the 24 tuning scenes)
+    max_sigma_deg: float = 8.6
     #: spread added to the fit's own (degrees): lens distortion, lines that are not quite
     #: vertical in the world and the inlier choice, none of which the least-squares fit sees
     sigma_floor_deg: float = 0.5
@@ -87,6 +103,36 @@ class VanishingConfig:
     min_horizontal_inliers: int = 3
     #: spread of log(focal) when it was found: its scatter on the rendered tuning scenes
     found_log_focal_sigma: float = 0.12
+    #: a horizontal vanishing point belongs to the room's floor plan when its direction is within
+    #: this angle of perpendicular to up; its segments then join the final fit of up
+    horizontal_tol_deg: float = 2.0
+    #: up chosen among hypotheses from every vanishing point (as the vertical one, or two as
+    #: horizontal ones) by the segments each explains (a Manhattan room: verticals and the floor
+    #: plan's horizontal families); False: the strongest vertical point alone. On the 24 rendered
+    #: tuning scenes (with the coarse segment pass) pitch and roll within 5 degrees: 79 -> 88 %
+    #: with the true focal length, 75 -> 83 % without
+    manhattan: bool = True
+    #: vanishing points sought for the hypotheses
+    manhattan_points: int = 6
+    #: accept an up that no verticals confirm, from horizontal families alone (the horizon). Off:
+    #: on the 24 rendered tuning scenes it answered one more (8 degrees of roll off) and on the
+    #: real photos of the homography test it answered 8 more pairs, 1 within 1.5 degrees (photos
+    #: that are not rooms: chance pairs of perpendicular directions)
+    horizon_only: bool = False
+    #: without ``manhattan``: the horizontal families perpendicular to the vertical point join its fit
+    joint_fit: bool = True
+    #: without a given focal length, fit it with up when verticals and a horizontal family are
+    #: in the fit (its spread then comes from the fit, not ``found_log_focal_sigma``)
+    fit_focal: bool = True
+    #: the horizon's two vanishing points: each with this much inlier length (a fraction of the
+    #: image height) ...
+    min_horizon_length: float = 0.5
+    #: ... and their directions within this of perpendicular (degrees): a room's two floor-plan
+    #: directions; any two lines meet somewhere on some horizon, so this is what tests the pair
+    horizon_orthogonal_tol_deg: float = 5.0
+    #: the horizon's up: pitch within these bounds (degrees; indoor photos look at most this far
+    #: down or up)
+    pitch_range_deg: tuple[float, float] = (-45.0, 60.0)
 
 
 @dataclass(frozen=True)
@@ -101,7 +147,11 @@ class LinesCamera:
         focal_found: whether the focal length came from the lines.
         vanishing_point: (3,) homogeneous pixel coordinates of the vertical vanishing point
             (u, v, w): the point (u / w, v / w), at infinity when w = 0.
-        inliers: number of segments pointing at it; inlier_length: their total length (px).
+        inliers: number of segments in the fit (pointing at it or at a horizontal vanishing
+            point of the floor plan); inlier_length: their total length (px).
+        horizontal_families: horizontal vanishing points whose segments joined the fit.
+        from_horizon: up came from two horizontal vanishing points without verticals to
+            confirm it (only with ``VanishingConfig.horizon_only``).
     """
 
     pitch: float
@@ -113,6 +163,8 @@ class LinesCamera:
     vanishing_point: np.ndarray
     inliers: int
     inlier_length: float
+    horizontal_families: int = 0
+    from_horizon: bool = False
 
 
 @dataclass(frozen=True)
@@ -209,30 +261,44 @@ def _plane_normals(lines: _Lines, focal: float) -> np.ndarray:
     return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
-def _find_focal(point: np.ndarray, lines: _Lines, others: np.ndarray, width: int, scale: float,
+def _points(lines: _Lines, usable: np.ndarray, count: int, min_inliers: int, config: VanishingConfig,
+            scale: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to ``count`` vanishing points (3,) (centred px, homogeneous) among the usable segments,
+    each with its inlier mask (N,), taken greedily: best vote first, its inliers out before the
+    next is sought. Stops at the first with fewer than ``min_inliers`` inliers."""
+    usable = usable.copy()
+    inlier = math.radians(config.inlier_deg)
+    found = []
+    for _ in range(count):
+        if usable.sum() < min_inliers:
+            break
+        hyps = _hypotheses(lines, np.nonzero(usable)[0], config.pair_candidates, scale)
+        if not len(hyps):
+            break
+        point, mask = _refine(hyps[int(np.argmax(_votes(hyps, lines, usable, inlier)))], lines, usable, config, scale)
+        if mask.sum() < min_inliers:
+            break
+        found.append((point, mask))
+        usable &= ~mask
+    return found
+
+
+def _focal_range(width: int, config: VanishingConfig) -> tuple[float, float]:
+    return config.focal_range[0] * width, config.focal_range[1] * width
+
+
+def _find_focal(point: np.ndarray, horizontals: list[tuple[np.ndarray, np.ndarray]], width: int,
                 config: VanishingConfig) -> float | None:
-    """The focal length (px) from horizontal vanishing points H among the other segments: the
-    direction of H is perpendicular to up, so f^2 = -(H_x V_x + H_y V_y) / (H_w V_w) (centred
-    pixels). The points are taken greedily, best vote first; the strongest one whose focal
-    length lies in ``focal_range`` wins. None when there is none or the camera is level (V_w = 0:
-    the focal length does not move the pitch then, and cannot be read from V)."""
-    lo, hi = config.focal_range[0] * width, config.focal_range[1] * width
+    """The focal length (px) from horizontal vanishing points H (:func:`_points` among the other
+    segments): the direction of H is perpendicular to up, so f^2 = -(H_x V_x + H_y V_y) / (H_w V_w)
+    (centred pixels). The strongest H whose focal length lies in ``focal_range`` wins. None when
+    there is none or the camera is level (V_w = 0: the focal length does not move the pitch then,
+    and cannot be read from V)."""
+    lo, hi = _focal_range(width, config)
     vx, vy, vw = point
     if abs(vw) * hi < 1e-3 * math.hypot(vx, vy):  # vertical point at infinity
         return None
-    usable = others.copy()
-    inlier = math.radians(config.inlier_deg)
-    for _ in range(config.horizontal_points):
-        if usable.sum() < config.min_horizontal_inliers:
-            return None
-        hyps = _hypotheses(lines, np.nonzero(usable)[0], config.pair_candidates, scale)
-        if not len(hyps):
-            return None
-        votes = _votes(hyps, lines, usable, inlier)
-        h, mask = _refine(hyps[int(np.argmax(votes))], lines, usable, config, scale)
-        if mask.sum() < config.min_horizontal_inliers:
-            return None
-        usable &= ~mask
+    for h, _ in horizontals:
         denom = h[2] * vw
         f_sq = -(h[0] * vx + h[1] * vy) / denom if abs(denom) > 1e-300 else -1.0
         if f_sq > 0 and lo <= math.sqrt(f_sq) <= hi:
@@ -240,25 +306,155 @@ def _find_focal(point: np.ndarray, lines: _Lines, others: np.ndarray, width: int
     return None
 
 
-def _subset(lines: _Lines, mask: np.ndarray) -> _Lines:
-    return _Lines(lines.mid[mask], lines.direction[mask], lines.length[mask], lines.line[mask])
+def _direction(point: np.ndarray, focal: float) -> np.ndarray:
+    """(3,) unit camera-frame direction ``K^-1 point`` of a vanishing point (x, y, w) (centred px)."""
+    d = np.array([point[0], point[1], focal * point[2]], dtype=np.float64)
+    return d / np.linalg.norm(d)
 
 
-def _pitch_roll_cov(point: np.ndarray, lines: _Lines, mask: np.ndarray, focal: float) -> np.ndarray:
-    """(2, 2) covariance of (pitch, roll) from the least-squares fit of up to the inlier planes."""
-    up = _up_from_point(point, focal)
-    n = _plane_normals(_subset(lines, mask), focal)
-    w = lines.length[mask]
-    r = n @ up
-    dof = max(len(w) - 2, 1)
-    sigma0_sq = float((w * r * r).sum() / dof)
-    basis = np.linalg.svd(up[None])[2][1:]  # (2, 3) tangent directions at up
-    info = basis @ ((n * w[:, None]).T @ n) @ basis.T
-    cov_t = sigma0_sq * np.linalg.pinv(info)
+def _upright_up(up: np.ndarray, config: VanishingConfig) -> bool:
+    """Whether up (3,) is an upright camera's: pitch in ``pitch_range_deg``, |roll| at most
+    ``max_roll_deg``."""
+    pitch, roll = (math.degrees(v) for v in pitch_roll_from_up(up))
+    return config.pitch_range_deg[0] <= pitch <= config.pitch_range_deg[1] and abs(roll) <= config.max_roll_deg
+
+
+def _signed_up(d: np.ndarray) -> np.ndarray:
+    d = d / np.linalg.norm(d)
+    return -d if d[1] > 0 else d  # up points to the image's top (camera -y)
+
+
+def _candidates(points: list[tuple[np.ndarray, np.ndarray]], lines: _Lines, focal: float, focal_given: bool,
+                width: int, height: int, config: VanishingConfig) -> list[tuple[np.ndarray, float, bool, int | None]]:
+    """Hypotheses of up, each (up (3,), focal px, whether the focal length was found, and for a
+    pair the horizontal families its support needs without verticals: 2, or 3 when the focal
+    length came from making the pair perpendicular; None for a vertical point), from the
+    vanishing points (:func:`_points` over every segment): each point taken as the vertical one
+    (the focal length, when not given, from the others: :func:`_find_focal`), and each pair of
+    points with ``min_horizon_length`` of inliers each and perpendicular directions (within
+    ``horizon_orthogonal_tol_deg``) taken as the room's two horizontal ones (up = d1 x d2: the
+    horizon is the line through them; without a given focal length, the one that makes them
+    perpendicular, f^2 = -(x1 x2 + y1 y2) / (w1 w2), when that lies in ``focal_range``; a pair
+    with a point at infinity keeps the default focal length). Only upright cameras
+    (:func:`_upright_up`) are kept."""
+    lo, hi = _focal_range(width, config)
+    scale = math.hypot(width, height)
+    out = []
+    for k, (v, _) in enumerate(points):
+        f, found = focal, False
+        if not focal_given:
+            got = _find_focal(v, [q for i, q in enumerate(points) if i != k], width, config)
+            f, found = (got, True) if got is not None else (focal, False)
+        out.append((_up_from_point(v, f), f, found, None))
+    strong = [h for h, m in points if lines.length[m].sum() >= config.min_horizon_length * height]
+    for i in range(len(strong)):
+        for j in range(i + 1, len(strong)):
+            h1, h2 = strong[i], strong[j]
+            f, found = focal, False
+            # a point past 100 image diagonals is at infinity: the pair then keeps the focal length
+            if not focal_given and min(abs(h[2]) * 100.0 * scale - math.hypot(h[0], h[1]) for h in (h1, h2)) > 0:
+                f_sq = -(h1[0] * h2[0] + h1[1] * h2[1]) / (h1[2] * h2[2])
+                if not (f_sq > 0 and lo <= math.sqrt(f_sq) <= hi):
+                    continue  # no focal length in range makes them perpendicular
+                f, found = math.sqrt(f_sq), True
+            d1, d2 = _direction(h1, f), _direction(h2, f)
+            if abs(float(d1 @ d2)) <= math.sin(math.radians(config.horizon_orthogonal_tol_deg)):
+                out.append((_signed_up(np.cross(d1, d2)), f, found, 3 if found else 2))
+    return [c for c in out if _upright_up(c[0], config)]
+
+
+def _support(up: np.ndarray, focal: float, lines: _Lines, points: list[tuple[np.ndarray, np.ndarray]],
+             config: VanishingConfig) -> tuple[float, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """How well up explains the segments: (inlier length px, the vertical inliers (N,) mask, the
+    horizontal families (direction (3,), inlier mask (N,))). Vertical inliers: near-vertical
+    segments pointing at up's vanishing point within ``inlier_deg``; horizontal families: the
+    vanishing points whose directions lie within ``horizontal_tol_deg`` of perpendicular to up,
+    their segments not already vertical inliers."""
+    window = math.radians(config.vertical_window_deg)
+    near_vertical = np.abs(lines.direction[:, 0]) <= math.sin(window)
+    vp = np.array([focal * up[0], focal * up[1], up[2]])
+    vertical = near_vertical & (_angles_to(vp[None], lines)[0] < math.radians(config.inlier_deg))
+    tol = math.sin(math.radians(config.horizontal_tol_deg))
+    families = []
+    for h, m in points:
+        d = _direction(h, focal)
+        if abs(float(d @ up)) < tol and (m & ~vertical).sum() >= config.min_horizontal_inliers:
+            families.append((d, m & ~vertical))
+    used = vertical.copy()
+    for _, m in families:
+        used |= m
+    return float(lines.length[used].sum()), vertical, families
+
+
+def _fit_up(up0: np.ndarray, lines: _Lines, vertical: np.ndarray, families: list[tuple[np.ndarray, np.ndarray]],
+            focal: float, focal_bounds: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Up (and the focal length) fitted to the vertical segments and the horizontal families:
+    least squares on the interpretation planes (a segment of direction d lies in the plane
+    through the camera centre whose normal n, which depends on the focal length, has n . d = 0);
+    residuals sqrt(length) n . d, with d = up for the vertical inliers and, for each family's, a
+    direction perpendicular to up (one angle per family).
+
+    Args:
+        up0: (3,) the start. vertical: (N,) mask of the vertical inliers. families: (direction (3,)
+            of the family's vanishing point, inlier mask (N,)) per horizontal family.
+        focal: the focal length (px): fixed, or the start when ``focal_bounds`` (px) are given;
+            with verticals and a horizontal family "perpendicular to up" fixes it.
+
+    Returns:
+        up (3,), the (2, 2) covariance of (pitch, roll) from the residuals' own variance
+        (radians; the focal length marginalised out when fitted), and the focal length (px).
+    """
+    w = np.sqrt(lines.length)
+    tangent = np.linalg.svd(up0[None])[2][1:]  # (2, 3), perpendicular to up0
+    k = len(families)
+
+    def frame(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        up = up0 + x[0] * tangent[0] + x[1] * tangent[1]
+        up = up / np.linalg.norm(up)
+        a = tangent[0] - (tangent[0] @ up) * up
+        a = a / np.linalg.norm(a)
+        return up, a, np.cross(up, a)
+
+    _, a0, b0 = frame(np.zeros(2))
+    x0 = np.concatenate([np.zeros(2), [math.atan2(float(d @ b0), float(d @ a0)) for d, _ in families]])
+    if focal_bounds is not None:
+        x0 = np.append(x0, math.log(min(max(focal, focal_bounds[0]), focal_bounds[1])))
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        up, a, b = frame(x)
+        n = _plane_normals(lines, math.exp(x[2 + k]) if focal_bounds is not None else focal)
+        parts = [w[vertical] * (n[vertical] @ up)]
+        for i, (_, m) in enumerate(families):
+            d = math.cos(x[2 + i]) * a + math.sin(x[2 + i]) * b
+            parts.append(w[m] * (n[m] @ d))
+        return np.concatenate(parts)
+
+    count = int(vertical.sum()) + sum(int(m.sum()) for _, m in families)
+    x = x0
+    if count > len(x0):
+        if focal_bounds is None:
+            x = least_squares(residuals, x0, method="lm").x
+        else:
+            lo, hi = np.full(len(x0), -np.inf), np.full(len(x0), np.inf)
+            lo[-1], hi[-1] = math.log(focal_bounds[0]), math.log(focal_bounds[1])
+            x = least_squares(residuals, x0, bounds=(lo, hi), method="trf").x
+    jac = np.stack([(residuals(x + 1e-7 * e) - residuals(x - 1e-7 * e)) / 2e-7 for e in np.eye(len(x))], axis=1)
+    r = residuals(x)
+    # the sandwich (heteroscedasticity-consistent, HC3: each residual over its leverage)
+    # covariance: a segment's noise in n . d shrinks with its length faster than the sqrt(length)
+    # weights assume and a few long segments carry the fit; the plain sigma0^2 (J^T J)^-1 came
+    # out 0.55-0.6 of the scatter over noise draws of one room
+    bread = np.linalg.pinv(jac.T @ jac)
+    leverage = np.clip(np.einsum("ij,jk,ik->i", jac, bread, jac), 0.0, 0.99)
+    meat = (jac * (r / (1.0 - leverage))[:, None] ** 2).T @ jac
+    cov_x = (bread @ meat @ bread)[:2, :2]
+    up = frame(x)[0]
+    # (pitch, roll) against the tangent offsets, numerically (the offsets are about up0's tangent)
     eps = 1e-6
     base = np.array(pitch_roll_from_up(up))
-    jac = np.stack([(np.array(pitch_roll_from_up(up + eps * b)) - base) / eps for b in basis], axis=1)
-    return jac @ cov_t @ jac.T
+    jpr = np.stack([(np.array(pitch_roll_from_up(frame(x + eps * e)[0])) - base) / eps for e in np.eye(len(x))[:2]],
+                   axis=1)
+    return up, jpr @ cov_x @ jpr.T, math.exp(x[-1]) if focal_bounds is not None else focal
 
 
 def _vertical_point(lines: _Lines, height: int, scale: float,
@@ -302,33 +498,88 @@ def camera_from_segments(segments: Segments, intr: Intrinsics, focal_given: bool
     lines = _as_lines(segments, intr)
     scale = float(math.hypot(intr.width, intr.height))
     found_point = _vertical_point(lines, intr.height, scale, config)
-    if found_point is None:
-        return None
-    point, mask = found_point
     focal, log_focal_sigma, found = float(intr.fx), 0.0 if focal_given else config.default_log_focal_sigma, False
-    if not focal_given:
-        f = _find_focal(point, lines, ~mask, intr.width, scale, config)
-        if f is not None:
-            focal, log_focal_sigma, found = f, config.found_log_focal_sigma, True
-    pitch, roll = pitch_roll_from_up(_up_from_point(point, focal))
-    cov = config.sigma_scale ** 2 * _pitch_roll_cov(point, lines, mask, focal)
+    from_horizon = False
+    if config.manhattan:
+        points = _points(lines, np.ones(len(lines.length), bool), config.manhattan_points,
+                         config.min_horizontal_inliers, config, scale)
+        cands = _candidates(points, lines, focal, focal_given, intr.width, intr.height, config)
+        if found_point is not None:
+            others = _points(lines, ~found_point[1], config.horizontal_points, config.min_horizontal_inliers,
+                             config, scale)
+            f = None if focal_given else _find_focal(found_point[0], others, intr.width, config)
+            up = _up_from_point(found_point[0], f or focal)
+            if _upright_up(up, config):
+                cands.append((up, f or focal, f is not None, None))
+        if not cands:
+            return None
+        near_vertical = float(lines.length[np.abs(lines.direction[:, 0]) <= math.sin(
+            math.radians(config.vertical_window_deg))].sum())
+        valid = []
+        for up, f, fd, need in cands:
+            length, vertical, families = _support(up, f, lines, points, config)
+            # verticals count when they are many and most of the near-vertical length (clutter and
+            # curves spread over the window); every hypothesis needs them, except with
+            # ``horizon_only`` a horizontal pair with a test beyond itself: its perpendicularity
+            # (2 families), or a third family when making it perpendicular gave the focal length
+            verticals = (vertical.sum() >= config.min_inliers
+                         and lines.length[vertical].sum() >= config.min_inlier_share * near_vertical)
+            ok = verticals or (need is not None and config.horizon_only and len(families) >= need)
+            if ok and length >= config.min_inlier_length * intr.height:
+                valid.append((length, (up, f, fd, vertical, families)))
+        if not valid:
+            logger.debug("lines: no hypothesis of up explains %.0f px of segments", config.min_inlier_length * intr.height)
+            return None
+        best_length, (up, focal, found, vertical, families) = max(valid, key=lambda v: v[0])
+        logger.debug("lines: up explains %.0f of %.0f px; %d vertical inliers, %d horizontal families",
+                     best_length, lines.length.sum(), vertical.sum(), len(families))
+        from_horizon = vertical.sum() < config.min_inliers
+    else:
+        if found_point is None:
+            return None
+        point, vertical = found_point
+        horizontals = _points(lines, ~vertical, config.horizontal_points, config.min_horizontal_inliers, config,
+                              scale)
+        if not focal_given:
+            f = _find_focal(point, horizontals, intr.width, config)
+            if f is not None:
+                focal, found = f, True
+        up = _up_from_point(point, focal)
+        families = [] if not config.joint_fit else _support(up, focal, lines, horizontals, config)[2]
+    if found:
+        log_focal_sigma = config.found_log_focal_sigma
+    # without a given focal length, verticals and a horizontal family fix it in the fit
+    fit_focal = bool(not focal_given and config.fit_focal and vertical.sum() >= config.min_inliers and families)
+    up, cov, focal = _fit_up(up, lines, vertical, families, focal,
+                             _focal_range(intr.width, config) if fit_focal else None)
+    if fit_focal:
+        lo, hi = _focal_range(intr.width, config)
+        found = lo * 1.001 < focal < hi * 0.999
+        log_focal_sigma = 0.0 if found else config.default_log_focal_sigma
+    cov = config.sigma_scale ** 2 * cov
+    pitch, roll = pitch_roll_from_up(up)
     if log_focal_sigma > 0:  # the focal length's spread moves the pitch (tan(pitch) ~ f)
         k = math.exp(log_focal_sigma)
-        lo, hi = (pitch_roll_from_up(_up_from_point(point, focal * s))[0] for s in (1 / k, k))
+        lo, hi = (pitch_roll_from_up(np.array([up[0], up[1], s * up[2]]))[0] for s in (1 / k, k))
         cov[0, 0] += (0.5 * (hi - lo)) ** 2
     floor = math.radians(config.sigma_floor_deg) ** 2
     p_sigma, r_sigma = math.sqrt(cov[0, 0] + floor), math.sqrt(cov[1, 1] + floor)
     if max(p_sigma, r_sigma) > math.radians(config.max_sigma_deg):
         logger.debug("lines: spread %.1f / %.1f deg too wide", math.degrees(p_sigma), math.degrees(r_sigma))
         return None
+    point = np.array([focal * up[0], focal * up[1], up[2]])  # the vertical vanishing point, centred px
     vp = np.array([point[0] + intr.cx * point[2], point[1] + intr.cy * point[2], point[2]])
-    return LinesCamera(pitch, roll, p_sigma, r_sigma, focal, found, vp, int(mask.sum()), float(lines.length[mask].sum()))
+    used = vertical | np.any([m for _, m in families], axis=0) if families else vertical
+    return LinesCamera(pitch, roll, p_sigma, r_sigma, focal, found, vp, int(used.sum()),
+                       float(lines.length[used].sum()), len(families), from_horizon)
 
 
 def camera_from_image(rgb: np.ndarray, intr: Intrinsics | None = None, exclude: np.ndarray | None = None,
                       segments: SegmentConfig = DEFAULT_SEGMENTS,
-                      config: VanishingConfig = VanishingConfig()) -> LinesCamera | None:
-    """Pitch and roll from a photo's lines (:func:`detect_segments` then :func:`camera_from_segments`).
+                      config: VanishingConfig = VanishingConfig(),
+                      coarse_sides: tuple[int, ...] = (320,)) -> LinesCamera | None:
+    """Pitch and roll from a photo's lines (:func:`detect_segments_multiscale` then
+    :func:`camera_from_segments`).
 
     Args:
         rgb: (H, W, 3) uint8 RGB image.
@@ -336,6 +587,10 @@ def camera_from_image(rgb: np.ndarray, intr: Intrinsics | None = None, exclude: 
             default intrinsics of the image's size, and the focal length is searched.
         exclude: (M, 4) pixel boxes ``x1, y1, x2, y2`` whose segments are ignored (people).
         segments, config: thresholds.
+        coarse_sides: working sizes of the segment detector's coarser passes (``()``: the fine
+            pass alone). On the 24 rendered tuning scenes with the true focal length the
+            coarse pass took the share of scenes within 5 degrees (pitch and roll) from 71 to
+            88 % (docs/benchmarks.md, "Camera from the image's lines").
 
     Returns:
         :class:`LinesCamera`, or None when the lines are weak.
@@ -343,7 +598,7 @@ def camera_from_image(rgb: np.ndarray, intr: Intrinsics | None = None, exclude: 
     Raises:
         InputError: field "image" for an array that is not (H, W, 3) uint8.
     """
-    found = detect_segments(rgb, segments)
+    found = detect_segments_multiscale(rgb, segments, coarse_sides)
     if exclude is not None:
         found = drop_inside(found, exclude)
     h, w = rgb.shape[:2]

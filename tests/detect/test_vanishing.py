@@ -14,7 +14,12 @@ from PIL import Image, ImageDraw
 
 from holoscene.camera import Intrinsics, world_from_cam
 from holoscene.detect.lines import Segments, detect_segments, drop_inside
-from holoscene.detect.vanishing import camera_from_image, camera_from_segments, detections_entries
+from holoscene.detect.vanishing import (
+    VanishingConfig,
+    camera_from_image,
+    camera_from_segments,
+    detections_entries,
+)
 from holoscene.errors import InputError
 from holoscene.io import parse_detections
 from holoscene.synth.rotated_photo import rotate_photo, rotated_tilt, segments_inside, tilt_rotation
@@ -155,3 +160,101 @@ def test_rotation_helpers_round_trip():
         rotate_photo(np.zeros((8, 8, 3), np.uint8), Intrinsics.default_for_image(8, 8), np.eye(3) * 2)
     empty = Segments(np.zeros((0, 4)), np.zeros(0))
     assert camera_from_segments(empty, Intrinsics.default_for_image(8, 8), True) is None
+
+
+def _room_segments(pitch: float, roll: float, focal: float, families: list[tuple[np.ndarray, int]], seed: int = 0,
+                   noise_px: float = 0.3, size=(640, 480)) -> Segments:
+    """Segments of 3D lines seen by a camera at (pitch, roll): ``count`` lines along each world
+    direction of ``families`` (unit (3,), world +y up), 0.4-1.2 m long, 2-6 m away, their image
+    endpoints moved by Gaussian noise of ``noise_px``; lines partly out of view are left out."""
+    rng = np.random.default_rng(seed)
+    w, h = size
+    rot = world_from_cam(pitch, roll).numpy()
+    ends = []
+    for d, count in families:
+        kept = 0
+        while kept < count:
+            start = np.array([rng.uniform(-3, 3), rng.uniform(-1.5, 1.0), -rng.uniform(2, 6)])
+            cam = [rot.T @ p for p in (start, start + d * rng.uniform(0.4, 1.2))]
+            if min(p[2] for p in cam) < 0.3:
+                continue
+            uv = np.array([(focal * p[0] / p[2] + w / 2, focal * p[1] / p[2] + h / 2) for p in cam]).ravel()
+            if uv.min() < 0 or uv[0::2].max() > w or uv[1::2].max() > h or np.hypot(*(uv[2:] - uv[:2])) < 25:
+                continue
+            ends.append(uv + rng.normal(0.0, noise_px, 4))
+            kept += 1
+    ends = np.array(ends)
+    return Segments(ends, np.ones(len(ends)))
+
+
+_UP = np.array([0.0, 1.0, 0.0])
+_X = np.array([math.cos(0.35), 0.0, math.sin(0.35)])  # the room's two floor-plan directions
+_Z = np.array([-math.sin(0.35), 0.0, math.cos(0.35)])
+_K = Intrinsics(500.0, 500.0, 320.0, 240.0, 640, 480)
+
+
+def test_a_room_without_vertical_edges_gives_its_tilt_from_the_horizon_when_asked():
+    """Floor and ceiling edges only (plain walls): with ``horizon_only`` up is the normal of the
+    horizon through the two floor-plan vanishing points; by default no verticals confirm it and
+    the lines give up, as the vertical point alone does."""
+    pitch, roll = math.radians(14.0), math.radians(-3.0)
+    seg = _room_segments(pitch, roll, 500.0, [(_X, 12), (_Z, 12)], seed=2)
+    cam = camera_from_segments(seg, _K, True, VanishingConfig(horizon_only=True))
+    assert cam is not None and cam.from_horizon and cam.horizontal_families == 2
+    assert abs(math.degrees(cam.pitch - pitch)) < 0.3 and abs(math.degrees(cam.roll - roll)) < 0.3
+    assert camera_from_segments(seg, _K, True) is None
+    assert camera_from_segments(seg, _K, True, VanishingConfig(manhattan=False)) is None
+    # two directions 60 degrees apart are no room's floor plan: no horizon from them
+    slanted = np.array([math.cos(0.35 + math.pi / 3), 0.0, math.sin(0.35 + math.pi / 3)])
+    seg = _room_segments(pitch, roll, 500.0, [(_X, 12), (slanted, 12)], seed=2)
+    assert camera_from_segments(seg, _K, True, VanishingConfig(horizon_only=True)) is None
+
+
+def test_the_room_s_frame_beats_a_longer_family_of_slanted_lines():
+    """A family of parallel lines 16 degrees off vertical (a leaning shelf, a staircase's rail)
+    with twice the verticals' segments: the strongest near-vertical point is theirs, but the
+    room's frame (verticals and both floor-plan directions) explains more of the image."""
+    pitch, roll = math.radians(8.0), math.radians(2.0)
+    slant = np.array([0.0, math.cos(math.radians(16.0)), math.sin(math.radians(16.0))])
+    seg = _room_segments(pitch, roll, 500.0, [(_UP, 8), (slant, 16), (_X, 10), (_Z, 10)], seed=4)
+    old = camera_from_segments(seg, _K, True, VanishingConfig(manhattan=False))
+    assert old is not None and abs(math.degrees(old.pitch - pitch)) > 5.0
+    cam = camera_from_segments(seg, _K, True)
+    assert cam is not None and not cam.from_horizon and cam.horizontal_families == 2
+    assert abs(math.degrees(cam.pitch - pitch)) < 0.5 and abs(math.degrees(cam.roll - roll)) < 0.3
+
+
+def test_the_reported_spread_is_the_scatter_over_noise_draws():
+    """Slow reference for the fit's covariance: 40 draws of the endpoint noise on the same room;
+    the standard deviation of the estimates against the spread each fit reports (without the
+    config's floor and scale, which cover what the fit cannot see)."""
+    pitch, roll = math.radians(10.0), math.radians(-2.0)
+    raw = VanishingConfig(sigma_scale=1.0, sigma_floor_deg=0.0)
+    seg = _room_segments(pitch, roll, 500.0, [(_UP, 10), (_X, 8), (_Z, 8)], seed=5, noise_px=0.0)
+    est, sig = [], []
+    for k in range(40):
+        noisy = Segments(seg.endpoints + np.random.default_rng(k).normal(0.0, 1.0, seg.endpoints.shape),
+                         seg.strength)
+        cam = camera_from_segments(noisy, _K, True, raw)
+        assert cam is not None
+        est.append((cam.pitch, cam.roll))
+        sig.append((cam.pitch_sigma, cam.roll_sigma))
+    scatter, reported = np.std(est, axis=0), np.median(sig, axis=0)
+    assert np.all(scatter > 0)
+    assert np.all((reported / scatter > 0.6) & (reported / scatter < 1.7)), (reported, scatter)
+
+
+def test_the_coarse_pass_finds_a_soft_edge_the_fine_pass_misses():
+    """A wall's shaded junction: a 24-grey-level step blurred over about 20 px."""
+    from scipy import ndimage
+
+    from holoscene.detect.lines import detect_segments_multiscale
+
+    img = np.full((480, 640), 150.0)
+    img[:, 330:] = 126.0
+    img = ndimage.gaussian_filter(img, 7.0)
+    rgb = np.repeat(img[..., None], 3, axis=2).round().astype(np.uint8)
+    assert not any(abs(x1 - 330) < 4 and abs(x2 - 330) < 4 for x1, _, x2, _ in detect_segments(rgb).endpoints)
+    seg = detect_segments_multiscale(rgb)
+    along = [(y1, y2) for x1, y1, x2, y2 in seg.endpoints if abs(x1 - 330) < 4 and abs(x2 - 330) < 4]
+    assert along and max(abs(y2 - y1) for y1, y2 in along) > 300
