@@ -34,9 +34,9 @@ def _cmd_warmup(args: argparse.Namespace) -> int:
 def _cmd_detect(args: argparse.Namespace) -> int:
     import json
 
-    from holoscene.detect import detections_from_image, load_image
+    from holoscene.detect import detections_from_image
 
-    doc = detections_from_image(load_image(args.image))
+    doc = detections_from_image(Path(args.image))  # the file itself: its EXIF may give the focal length
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc))

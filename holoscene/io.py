@@ -16,7 +16,8 @@ as a prior on the camera, weighed against what the boxes and the body say. Optio
 ``camera_tilt``: ``roll_sigma`` (radians, the roll's own spread; default ``sigma``) and
 ``source``, where the tilt came from: ``"tilt"`` (measured, the default) or ``"lines"`` (read
 from the image's lines by :mod:`holoscene.detect.vanishing`); ``camera`` may carry ``source``
-too: ``"given"`` (the default) or ``"lines"`` (a focal length read from the image's lines).
+too: ``"given"`` (the default), ``"lines"`` (a focal length read from the image's lines) or ``"exif"``
+(a photo's EXIF 35 mm equivalent focal length).
 ``result.json`` reports both (``camera.source``, ``camera.intrinsics_source``).
 
 OpenPose's own ``{"people": [{"pose_keypoints_2d": [x, y, c, ...]}]}`` is accepted too (it
@@ -89,7 +90,7 @@ MAX_TILT = math.radians(80.0)
 #: from the image's lines
 TILT_SOURCES = ("tilt", "lines")
 #: ``camera.source``: the caller's camera, or a focal length read from the image's lines
-CAMERA_SOURCES = ("given", "lines")
+CAMERA_SOURCES = ("given", "lines", "exif")
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,7 @@ class Detections:
     objects: tuple[ObjectDetection, ...] = field(default_factory=tuple)
     camera_given: bool = False
     camera_tilt: CameraTilt | None = None
-    #: where the intrinsics came from: "given", "lines" (:data:`CAMERA_SOURCES`) or "default"
+    #: where the intrinsics came from: "given", "lines", "exif" (:data:`CAMERA_SOURCES`) or "default"
     intrinsics_source: str = "default"
 
 

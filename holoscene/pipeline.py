@@ -109,13 +109,14 @@ def _with_tilt(doc: dict, options: ReconstructOptions) -> dict:
 
 def with_lines_camera(doc: dict, image: bytes, image_size: tuple[int, int]) -> dict:
     """``doc`` (detections, validated here) with ``camera_tilt`` (source "lines") and, when it
-    has no ``camera`` and the lines give the focal length, ``camera`` read from the image's lines
+    has no ``camera``, ``camera`` from the photo's EXIF focal length (source "exif") or, without
+    one, when the lines give the focal length, read from the image's lines
     (:func:`holoscene.detect.vanishing.camera_from_image`, the people's keypoint boxes left out);
     ``doc`` itself when the lines are weak or the detectors' package is not importable. A focal
     length found on an image of another size than the detections' is scaled to theirs."""
     parsed = parse_detections(doc, image_size=image_size)
     try:
-        from holoscene.detect import load_image, person_boxes
+        from holoscene.detect import exif_intrinsics, load_image, person_boxes
         from holoscene.detect.vanishing import camera_from_image, detections_entries
     except ImportError:  # the detectors are an optional part
         return doc
@@ -128,6 +129,11 @@ def with_lines_camera(doc: dict, image: bytes, image_size: tuple[int, int]) -> d
     if doc.get("camera") is not None:
         i = parsed.intrinsics
         given = Intrinsics(width=w, height=h, fx=i.fx * k, fy=i.fy * (h / height), cx=i.cx * k, cy=i.cy * (h / height))
+    else:  # the photo's EXIF focal length, when it has one, is the camera the detections lack
+        given = exif_intrinsics(image, w, h)
+        if given is not None:
+            f = given.fx / k
+            doc = {**doc, "camera": {"fx": f, "fy": f, "cx": width / 2.0, "cy": height / 2.0, "source": "exif"}}
     found = camera_from_image(rgb, given, exclude)
     if found is None:
         logger.info("the image's lines are too weak for the camera: the scene sets it")
@@ -157,7 +163,7 @@ def resolve_detections(req: JobRequest) -> Detections:
     except ImportError as exc:  # the detectors are an optional part
         raise ModelUnavailableError(
             "no detections were given and the built-in detectors are not installed") from exc
-    found = detect.detections_from_image(detect.load_image(req.image))
+    found = detect.detections_from_image(req.image)  # the encoded photo: its EXIF may give the focal length
     if options.camera_tilt is not None:  # the caller's measured tilt replaces the lines' one
         found.pop("camera_tilt", None)
     if not found.get("people") and not found.get("objects"):

@@ -107,7 +107,7 @@ class Reconstruction:
     #: rescale, ``body_steps_skipped`` (diverged body steps kept at the last body); {} without Stage II
     stage2_log: dict = field(default_factory=dict)
     #: where pitch and roll came from (:func:`camera_source`) and the intrinsics ("given",
-    #: "lines" or "default", :attr:`holoscene.io.Detections.intrinsics_source`)
+    #: "lines", "exif" or "default", :attr:`holoscene.io.Detections.intrinsics_source`)
     camera_source: str = "scene"
     intrinsics_source: str = "default"
     #: per entry of ``bodies``: which detectors found the person and their scores
@@ -384,7 +384,7 @@ def result_json(rec: Reconstruction) -> dict:
     ``corners`` (8 x 3, camera frame). ``camera``: intrinsics and pitch/roll (radians), ``source``
     of pitch/roll ("tilt", "lines" or "scene", :func:`camera_source`), ``pitch_sigma`` and
     ``roll_sigma`` (radians: what the evidence supports, :func:`camera_sigmas`) and
-    ``intrinsics_source`` ("given", "lines" or "default").
+    ``intrinsics_source`` ("given", "lines", "exif" or "default").
     ``floor``: ``normal`` (unit, pointing up, camera frame) and ``offset`` (metres) with
     normal . x + offset = 0 on the floor; ``floor_y`` is the floor's world height and
     ``height_sigma`` its spread (metres: the camera's height above it; null when not estimated).

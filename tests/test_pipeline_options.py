@@ -80,3 +80,42 @@ def test_an_image_beside_detections_gives_the_camera_from_its_lines():
     with pytest.raises(InputError) as info:
         ReconstructOptions.from_dict({"camera_from_lines": "yes"})
     assert info.value.field == "options.camera_from_lines"
+
+
+def test_a_photo_s_exif_focal_length_is_the_camera_the_detections_lack(tmp_path):
+    """Rendered scene 00002 (true f 566.1 px on 640 x 480) saved with an EXIF 35 mm equivalent
+    of 31 mm (f = 31 / 43.27 x 800 px = 573.19 px): its detections without a camera get that
+    camera (source "exif") and the lines read the tilt with it; the detector's own document says
+    the same."""
+    import io
+    import math
+    from pathlib import Path
+
+    import numpy as np
+    from PIL import Image
+
+    from holoscene.detect import detections_from_image
+
+    scene = Path(__file__).parent / "data" / "rendered" / "00002"
+    doc = json.loads((scene / "detections_gt.json").read_text())
+    truth = json.loads((scene / "gt.json").read_text())["camera"]
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0xA405] = 31
+    buf = io.BytesIO()
+    Image.open(scene / "image.jpg").save(buf, "JPEG", quality=95, exif=exif)
+    image = buf.getvalue()
+    no_camera = {k: v for k, v in doc.items() if k != "camera"}
+    det = resolve_detections(JobRequest(detections=no_camera, image=image, options={}))
+    assert det.intrinsics_source == "exif"
+    assert det.intrinsics.fx == pytest.approx(31 / 43.2666 * 800.0, abs=0.01)
+    assert det.camera_tilt.source == "lines"
+    assert abs(math.degrees(det.camera_tilt.pitch - truth["pitch"])) < 1.0
+    # a camera in the detections wins over the EXIF one
+    assert resolve_detections(JobRequest(detections=doc, image=image, options={})).intrinsics_source == "given"
+    found = detections_from_image(image)
+    assert found["camera"]["source"] == "exif" and found["camera"]["fx"] == pytest.approx(31 / 43.2666 * 800.0, abs=0.01)
+    path = tmp_path / "photo.jpg"
+    path.write_bytes(image)
+    assert detections_from_image(path)["camera"]["source"] == "exif"
+    from_array = detections_from_image(np.asarray(Image.open(path).convert("RGB")))  # no EXIF in an array
+    assert from_array.get("camera", {}).get("source") != "exif"

@@ -28,8 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from holoscene.camera import Intrinsics
 from holoscene.detect.crop import downscale
-from holoscene.detect.image import MAX_PIXELS, as_rgb_array, image_size, load_image
+from holoscene.detect.image import MAX_PIXELS, as_rgb_array, exif_focal_px, image_size, load_image
 from holoscene.detect.models import INSTALL_COMMAND, models_available, models_dir
 from holoscene.detect.multipose import MultiposeConfig
 from holoscene.detect.objects import (
@@ -147,7 +148,9 @@ def detections_from_image(
         :func:`holoscene.io.parse_detections` reports that there is nothing to fit). With
         ``camera`` and lines strong enough, also ``camera_tilt`` (source "lines") and, when the
         focal length was found, ``camera`` (:func:`holoscene.detect.vanishing.detections_entries`);
-        the people's segments are left out of that.
+        the people's segments are left out of that. An encoded photo (bytes or a path, not an
+        array) whose EXIF gives its 35 mm equivalent focal length gets ``camera`` from it (source
+        "exif", :func:`exif_intrinsics`), and the lines then take that focal length as known.
     """
     rgb = as_rgb_array(image)
     h, w = rgb.shape[:2]
@@ -164,18 +167,33 @@ def detections_from_image(
               "label": b.label, "source": b.source}
              for b in (scale_box(b, k, w, h) for b in detect_furniture(work, objects, coco))]
     doc = {"image_size": [w, h], "people": people, "objects": boxes}
+    exif = None if isinstance(image, np.ndarray) else exif_intrinsics(image, w, h)
+    if exif is not None:
+        doc["camera"] = {"fx": exif.fx, "fy": exif.fy, "cx": exif.cx, "cy": exif.cy, "source": "exif"}
     if camera:
         from holoscene.detect.vanishing import camera_from_image, detections_entries
 
-        found = camera_from_image(rgb, exclude=person_boxes(people))
+        found = camera_from_image(rgb, exif, exclude=person_boxes(people))
         if found is not None:
             doc.update(detections_entries(found, w, h))
     return doc
+
+
+def exif_intrinsics(image: bytes | str | Path, width: int, height: int) -> Intrinsics | None:
+    """The camera of an encoded photo (upright size ``width`` x ``height``) from its EXIF 35 mm
+    equivalent focal length (:func:`holoscene.detect.image.exif_focal_px`), principal point at the
+    centre; None without one."""
+    f = exif_focal_px(image, width, height)
+    if f is None:
+        return None
+    return Intrinsics(fx=round(f, 3), fy=round(f, 3), cx=width / 2.0, cy=height / 2.0, width=int(width),
+                      height=int(height))
 
 
 __all__ = [
     "CATEGORIES", "DEFAULT_OBJECTS", "DEFAULT_POSE", "INSTALL_COMMAND", "MAX_PIXELS", "FusionConfig",
     "ImageLike", "MultiposeConfig",
     "ObjectBox", "ObjectConfig", "PersonKeypoints", "PoseConfig", "detect_objects", "detect_people",
-    "detections_from_image", "image_size", "load_image", "models_available", "models_dir", "preload",
+    "detections_from_image", "exif_intrinsics", "image_size", "load_image", "models_available", "models_dir",
+    "preload",
 ]

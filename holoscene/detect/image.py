@@ -172,6 +172,41 @@ def probe_image(data: bytes | str | Path, max_pixels: int = MAX_PIXELS) -> tuple
     return (kind, h, w) if orientation in (5, 6, 7, 8) else (kind, w, h)
 
 
+#: EXIF tags: the Exif sub-IFD, and in it the focal length in 35 mm film terms (mm)
+_EXIF_IFD, _FOCAL_35MM = 0x8769, 0xA405
+#: the diagonal of a 36 x 24 mm frame (mm): what a 35 mm-equivalent focal length is measured on
+FULL_FRAME_DIAGONAL_MM = 43.2666
+
+
+def exif_focal_px(data: bytes | str | Path, width: int, height: int) -> float | None:
+    """The focal length in pixels of the upright (width x height) picture from its EXIF
+    ``FocalLengthIn35mmFilm`` (what phones and most cameras write): f_px = f_35 / 43.27 mm x the
+    picture's diagonal in pixels (the 35 mm equivalent is defined on the frame's diagonal, so
+    the picture's aspect and an EXIF rotation do not change it). None when the tag is missing,
+    zero or unreadable; a digital crop the camera did not record is not seen.
+
+    Args:
+        data: the encoded file or its path. width, height: the upright picture's size (px).
+    """
+    try:
+        img = _open(data)
+    except InputError:
+        return None
+    try:
+        value = img.getexif().get_ifd(_EXIF_IFD).get(_FOCAL_35MM)
+    except (OSError, SyntaxError, ValueError, EOFError, KeyError, TypeError):
+        return None
+    finally:
+        img.close()
+    try:
+        focal_35 = float(value)
+    except (TypeError, ValueError):
+        return None
+    if not 1.0 <= focal_35 <= 2000.0:  # 0 means "unknown"; beyond, not a lens
+        return None
+    return focal_35 / FULL_FRAME_DIAGONAL_MM * float(np.hypot(width, height))
+
+
 def image_size(data: bytes | str | Path, max_pixels: int = MAX_PIXELS) -> tuple[int, int]:
     """(width, height) of the image as :func:`load_image` returns it, read from the header only.
 

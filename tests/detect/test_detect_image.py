@@ -173,3 +173,21 @@ def test_as_rgb_array_validates_arrays(astronaut):
         as_rgb_array(astronaut.astype(np.float32))
     with pytest.raises(InputError, match=r"\(H, W, 3\)"):
         as_rgb_array(astronaut[..., 0])
+
+
+def test_exif_35mm_focal_length_gives_the_focal_length_in_pixels(astronaut):
+    """f_px = f_35 / 43.27 mm x the picture's diagonal: a quarter-turned picture has the same."""
+    from holoscene.detect.image import exif_focal_px
+
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0xA405] = 26
+    exif[0x0112] = 6
+    data = encode(astronaut[:300], "JPEG", quality=90, exif=exif)
+    assert image_size(data) == (300, 512)
+    assert exif_focal_px(data, 300, 512) == pytest.approx(26 / 43.2666 * np.hypot(300, 512), rel=1e-9)
+    zero = Image.Exif()
+    zero.get_ifd(0x8769)[0xA405] = 0  # "unknown"
+    assert exif_focal_px(encode(astronaut, "JPEG", exif=zero), 512, 512) is None
+    assert exif_focal_px(encode(astronaut, "JPEG"), 512, 512) is None
+    assert exif_focal_px(encode(astronaut, "PNG"), 512, 512) is None
+    assert exif_focal_px(b"not an image", 512, 512) is None
