@@ -481,6 +481,66 @@ def _vertical_point(lines: _Lines, height: int, scale: float,
     return point, mask
 
 
+_Choice = tuple[np.ndarray, float, bool, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]
+
+
+def _manhattan_up(lines: _Lines, found_point: tuple[np.ndarray, np.ndarray] | None, focal: float, focal_given: bool,
+                  intr: Intrinsics, scale: float, config: VanishingConfig) -> _Choice | None:
+    """Up chosen among the hypotheses (:func:`_candidates` and the strongest near-vertical point)
+    by the segment length each explains (:func:`_support`): (up (3,), focal px, whether the
+    focal length was found, vertical inliers (N,), horizontal families), or None."""
+    points = _points(lines, np.ones(len(lines.length), bool), config.manhattan_points,
+                     config.min_horizontal_inliers, config, scale)
+    cands = _candidates(points, lines, focal, focal_given, intr.width, intr.height, config)
+    if found_point is not None:
+        others = _points(lines, ~found_point[1], config.horizontal_points, config.min_horizontal_inliers,
+                         config, scale)
+        f = None if focal_given else _find_focal(found_point[0], others, intr.width, config)
+        up = _up_from_point(found_point[0], f or focal)
+        if _upright_up(up, config):
+            cands.append((up, f or focal, f is not None, None))
+    near_vertical = float(lines.length[np.abs(lines.direction[:, 0]) <= math.sin(
+        math.radians(config.vertical_window_deg))].sum())
+    valid = []
+    for up, f, fd, need in cands:
+        length, vertical, families = _support(up, f, lines, points, config)
+        # verticals count when they are many and most of the near-vertical length (clutter and
+        # curves spread over the window); every hypothesis needs them, except with
+        # ``horizon_only`` a horizontal pair with a test beyond itself: its perpendicularity
+        # (2 families), or a third family when making it perpendicular gave the focal length
+        verticals = (vertical.sum() >= config.min_inliers
+                     and lines.length[vertical].sum() >= config.min_inlier_share * near_vertical)
+        ok = verticals or (need is not None and config.horizon_only and len(families) >= need)
+        if ok and length >= config.min_inlier_length * intr.height:
+            valid.append((length, (up, f, fd, vertical, families)))
+    if not valid:
+        logger.debug("lines: no hypothesis of up explains %.0f px of segments", config.min_inlier_length * intr.height)
+        return None
+    length, choice = max(valid, key=lambda v: v[0])
+    logger.debug("lines: up explains %.0f of %.0f px; %d vertical inliers, %d horizontal families",
+                 length, lines.length.sum(), choice[3].sum(), len(choice[4]))
+    return choice
+
+
+def _vertical_up(lines: _Lines, found_point: tuple[np.ndarray, np.ndarray] | None, focal: float, focal_given: bool,
+                 intr: Intrinsics, scale: float, config: VanishingConfig) -> _Choice | None:
+    """Up from the strongest near-vertical point alone (``manhattan`` off); the horizontal
+    families perpendicular to it join the fit with ``joint_fit``. Returns what
+    :func:`_manhattan_up` does."""
+    if found_point is None:
+        return None
+    point, vertical = found_point
+    horizontals = _points(lines, ~vertical, config.horizontal_points, config.min_horizontal_inliers, config, scale)
+    found = False
+    if not focal_given:
+        f = _find_focal(point, horizontals, intr.width, config)
+        if f is not None:
+            focal, found = f, True
+    up = _up_from_point(point, focal)
+    families = _support(up, focal, lines, horizontals, config)[2] if config.joint_fit else []
+    return up, focal, found, vertical, families
+
+
 def camera_from_segments(segments: Segments, intr: Intrinsics, focal_given: bool,
                          config: VanishingConfig = VanishingConfig()) -> LinesCamera | None:
     """Pitch and roll (radians) with their spreads from line segments, or None when the lines are weak.
@@ -498,54 +558,13 @@ def camera_from_segments(segments: Segments, intr: Intrinsics, focal_given: bool
     lines = _as_lines(segments, intr)
     scale = float(math.hypot(intr.width, intr.height))
     found_point = _vertical_point(lines, intr.height, scale, config)
-    focal, log_focal_sigma, found = float(intr.fx), 0.0 if focal_given else config.default_log_focal_sigma, False
-    from_horizon = False
-    if config.manhattan:
-        points = _points(lines, np.ones(len(lines.length), bool), config.manhattan_points,
-                         config.min_horizontal_inliers, config, scale)
-        cands = _candidates(points, lines, focal, focal_given, intr.width, intr.height, config)
-        if found_point is not None:
-            others = _points(lines, ~found_point[1], config.horizontal_points, config.min_horizontal_inliers,
-                             config, scale)
-            f = None if focal_given else _find_focal(found_point[0], others, intr.width, config)
-            up = _up_from_point(found_point[0], f or focal)
-            if _upright_up(up, config):
-                cands.append((up, f or focal, f is not None, None))
-        if not cands:
-            return None
-        near_vertical = float(lines.length[np.abs(lines.direction[:, 0]) <= math.sin(
-            math.radians(config.vertical_window_deg))].sum())
-        valid = []
-        for up, f, fd, need in cands:
-            length, vertical, families = _support(up, f, lines, points, config)
-            # verticals count when they are many and most of the near-vertical length (clutter and
-            # curves spread over the window); every hypothesis needs them, except with
-            # ``horizon_only`` a horizontal pair with a test beyond itself: its perpendicularity
-            # (2 families), or a third family when making it perpendicular gave the focal length
-            verticals = (vertical.sum() >= config.min_inliers
-                         and lines.length[vertical].sum() >= config.min_inlier_share * near_vertical)
-            ok = verticals or (need is not None and config.horizon_only and len(families) >= need)
-            if ok and length >= config.min_inlier_length * intr.height:
-                valid.append((length, (up, f, fd, vertical, families)))
-        if not valid:
-            logger.debug("lines: no hypothesis of up explains %.0f px of segments", config.min_inlier_length * intr.height)
-            return None
-        best_length, (up, focal, found, vertical, families) = max(valid, key=lambda v: v[0])
-        logger.debug("lines: up explains %.0f of %.0f px; %d vertical inliers, %d horizontal families",
-                     best_length, lines.length.sum(), vertical.sum(), len(families))
-        from_horizon = vertical.sum() < config.min_inliers
-    else:
-        if found_point is None:
-            return None
-        point, vertical = found_point
-        horizontals = _points(lines, ~vertical, config.horizontal_points, config.min_horizontal_inliers, config,
-                              scale)
-        if not focal_given:
-            f = _find_focal(point, horizontals, intr.width, config)
-            if f is not None:
-                focal, found = f, True
-        up = _up_from_point(point, focal)
-        families = [] if not config.joint_fit else _support(up, focal, lines, horizontals, config)[2]
+    log_focal_sigma = 0.0 if focal_given else config.default_log_focal_sigma
+    chosen = (_manhattan_up if config.manhattan else _vertical_up)(lines, found_point, float(intr.fx), focal_given,
+                                                                   intr, scale, config)
+    if chosen is None:
+        return None
+    up, focal, found, vertical, families = chosen
+    from_horizon = bool(vertical.sum() < config.min_inliers)
     if found:
         log_focal_sigma = config.found_log_focal_sigma
     # without a given focal length, verticals and a horizontal family fix it in the fit
