@@ -121,9 +121,6 @@ class VanishingConfig:
     horizon_only: bool = False
     #: without ``manhattan``: the horizontal families perpendicular to the vertical point join its fit
     joint_fit: bool = True
-    #: without a given focal length, fit it with up when verticals and a horizontal family are
-    #: in the fit (its spread then comes from the fit, not ``found_log_focal_sigma``)
-    fit_focal: bool = True
     #: the horizon's two vanishing points: each with this much inlier length (a fraction of the
     #: image height) ...
     min_horizon_length: float = 0.5
@@ -387,26 +384,27 @@ def _support(up: np.ndarray, focal: float, lines: _Lines, points: list[tuple[np.
 
 
 def _fit_up(up0: np.ndarray, lines: _Lines, vertical: np.ndarray, families: list[tuple[np.ndarray, np.ndarray]],
-            focal: float, focal_bounds: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """Up (and the focal length) fitted to the vertical segments and the horizontal families:
-    least squares on the interpretation planes (a segment of direction d lies in the plane
-    through the camera centre whose normal n, which depends on the focal length, has n . d = 0);
-    residuals sqrt(length) n . d, with d = up for the vertical inliers and, for each family's, a
-    direction perpendicular to up (one angle per family).
+            focal: float) -> tuple[np.ndarray, np.ndarray]:
+    """Up fitted to the vertical segments and the horizontal families: least squares on the
+    interpretation planes (a segment of direction d lies in the plane through the camera centre
+    whose normal n has n . d = 0); residuals sqrt(length) n . d, with d = up for the vertical
+    inliers and, for each family's, a direction perpendicular to up (one angle per family).
+
+    The focal length stays fixed: fitted too (verticals and a family perpendicular to up fix
+    it), it came out 26-48 % off on 4 of the 14 rendered tuning scenes where it was found, their
+    pitch 3.4-5.6 degrees off at a reported spread of 0.6-1.2.
 
     Args:
         up0: (3,) the start. vertical: (N,) mask of the vertical inliers. families: (direction (3,)
             of the family's vanishing point, inlier mask (N,)) per horizontal family.
-        focal: the focal length (px): fixed, or the start when ``focal_bounds`` (px) are given;
-            with verticals and a horizontal family "perpendicular to up" fixes it.
+        focal: the focal length (px).
 
     Returns:
-        up (3,), the (2, 2) covariance of (pitch, roll) from the residuals' own variance
-        (radians; the focal length marginalised out when fitted), and the focal length (px).
+        up (3,) and the (2, 2) covariance of (pitch, roll) (radians) from the residuals.
     """
+    n = _plane_normals(lines, focal)
     w = np.sqrt(lines.length)
     tangent = np.linalg.svd(up0[None])[2][1:]  # (2, 3), perpendicular to up0
-    k = len(families)
 
     def frame(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         up = up0 + x[0] * tangent[0] + x[1] * tangent[1]
@@ -417,12 +415,9 @@ def _fit_up(up0: np.ndarray, lines: _Lines, vertical: np.ndarray, families: list
 
     _, a0, b0 = frame(np.zeros(2))
     x0 = np.concatenate([np.zeros(2), [math.atan2(float(d @ b0), float(d @ a0)) for d, _ in families]])
-    if focal_bounds is not None:
-        x0 = np.append(x0, math.log(min(max(focal, focal_bounds[0]), focal_bounds[1])))
 
     def residuals(x: np.ndarray) -> np.ndarray:
         up, a, b = frame(x)
-        n = _plane_normals(lines, math.exp(x[2 + k]) if focal_bounds is not None else focal)
         parts = [w[vertical] * (n[vertical] @ up)]
         for i, (_, m) in enumerate(families):
             d = math.cos(x[2 + i]) * a + math.sin(x[2 + i]) * b
@@ -430,14 +425,7 @@ def _fit_up(up0: np.ndarray, lines: _Lines, vertical: np.ndarray, families: list
         return np.concatenate(parts)
 
     count = int(vertical.sum()) + sum(int(m.sum()) for _, m in families)
-    x = x0
-    if count > len(x0):
-        if focal_bounds is None:
-            x = least_squares(residuals, x0, method="lm").x
-        else:
-            lo, hi = np.full(len(x0), -np.inf), np.full(len(x0), np.inf)
-            lo[-1], hi[-1] = math.log(focal_bounds[0]), math.log(focal_bounds[1])
-            x = least_squares(residuals, x0, bounds=(lo, hi), method="trf").x
+    x = least_squares(residuals, x0, method="lm").x if count > len(x0) else x0
     jac = np.stack([(residuals(x + 1e-7 * e) - residuals(x - 1e-7 * e)) / 2e-7 for e in np.eye(len(x))], axis=1)
     r = residuals(x)
     # the sandwich (heteroscedasticity-consistent, HC3: each residual over its leverage)
@@ -454,7 +442,7 @@ def _fit_up(up0: np.ndarray, lines: _Lines, vertical: np.ndarray, families: list
     base = np.array(pitch_roll_from_up(up))
     jpr = np.stack([(np.array(pitch_roll_from_up(frame(x + eps * e)[0])) - base) / eps for e in np.eye(len(x))[:2]],
                    axis=1)
-    return up, jpr @ cov_x @ jpr.T, math.exp(x[-1]) if focal_bounds is not None else focal
+    return up, jpr @ cov_x @ jpr.T
 
 
 def _vertical_point(lines: _Lines, height: int, scale: float,
@@ -567,14 +555,7 @@ def camera_from_segments(segments: Segments, intr: Intrinsics, focal_given: bool
     from_horizon = bool(vertical.sum() < config.min_inliers)
     if found:
         log_focal_sigma = config.found_log_focal_sigma
-    # without a given focal length, verticals and a horizontal family fix it in the fit
-    fit_focal = bool(not focal_given and config.fit_focal and vertical.sum() >= config.min_inliers and families)
-    up, cov, focal = _fit_up(up, lines, vertical, families, focal,
-                             _focal_range(intr.width, config) if fit_focal else None)
-    if fit_focal:
-        lo, hi = _focal_range(intr.width, config)
-        found = lo * 1.001 < focal < hi * 0.999
-        log_focal_sigma = 0.0 if found else config.default_log_focal_sigma
+    up, cov = _fit_up(up, lines, vertical, families, focal)
     cov = config.sigma_scale ** 2 * cov
     pitch, roll = pitch_roll_from_up(up)
     if log_focal_sigma > 0:  # the focal length's spread moves the pitch (tan(pitch) ~ f)
