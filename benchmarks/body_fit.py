@@ -20,8 +20,8 @@ L-BFGS closure evaluations), mode (fraction whose winning start has the class's 
 for reaching, and reaching arms exactly for the reaching class).
 
 Then the sensitivity to the default focal length: a subset at 3 px noise refitted without the
-camera in the detections (``Intrinsics.default_for_image``: f = image diagonal = 1600 px instead
-of the true 1000 px).
+camera in the detections (``Intrinsics.default_for_image``: f = 0.6 x the image diagonal = 960 px
+instead of the true 1000 px; 1600 px, the whole diagonal, before 2026-12-25).
 
 Stratified (issue 17): ``--stratified [--first-seed S --n N]`` fits one body per seed drawn by
 :func:`holoscene.synth.body.sample_stratified_body` (field of view 40-90 degrees, the camera given
@@ -190,7 +190,7 @@ def print_focal(records: list[Record]) -> None:
     cfg = SynthConfig()
     default_f = Intrinsics.default_for_image(*cfg.image_size).fx
     print(f"focal-length sensitivity (3 px noise, same bodies): true f = {cfg.focal_px:g} px vs "
-          f"default f = {default_f:g} px (image diagonal)")
+          f"default f = {default_f:g} px (0.6 x the image diagonal)")
     print(HEADER)
     print(_row("true f", paired))
     print(_row("default f (diagonal)", default))

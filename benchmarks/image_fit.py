@@ -7,7 +7,8 @@
 Rows (each a full reconstruction of every scene, Stage I + II, as ``holoscene reconstruct``):
 
 - ``photo``: the built-in detectors on the image (``holoscene.detect.detections_from_image``),
-  the default camera (f = image diagonal), then the fit: what a user's photo gets;
+  the default camera (f = 0.6 x the image diagonal, unless the lines find it), then the fit:
+  what a user's photo gets;
 - ``gt``: ``detections_gt.json``: the true visible boxes, the true keypoints and the true
   intrinsics (the geometry alone);
 - ``gt_default_camera``: the same without the intrinsics (the default focal, as a photo gets).

@@ -25,10 +25,14 @@ import torch
 
 from holoscene.errors import InputError
 
-#: Default focal length as a multiple of the image diagonal (about 53 degrees diagonal field of
-#: view, a typical phone or webcam). SMPLify-X's fixed 5000 px makes thin, far bodies; the
-#: sensitivity of our fit to this value is measured in ``benchmarks/body_fit.py``.
-DEFAULT_FOCAL_PER_DIAGONAL = 1.0
+#: Default focal length as a multiple of the image diagonal, for an image whose camera is not
+#: known: 0.6, a phone's 26 mm-equivalent main camera (26 / 43.27 mm; a horizontal field of view
+#: of 68 degrees at 4:3), the camera most photos come from. Until 2026-12-25 it was 1.0 (44
+#: degrees at 4:3, a 43 mm "normal" lens), which put bodies and rooms of wider views 1.6-2.5
+#: times too deep (docs/benchmarks.md, "Bodies: stratified"; the fixed synthetic scenes keep
+#: their own camera, :data:`holoscene.synth.scene.BENCHMARK_FOCAL_PER_DIAGONAL`). SMPLify-X's
+#: fixed 5000 px makes thin, far bodies.
+DEFAULT_FOCAL_PER_DIAGONAL = 0.6
 
 
 @dataclass(frozen=True)
@@ -60,7 +64,8 @@ class Intrinsics:
 
     @classmethod
     def default_for_image(cls, width: int, height: int) -> Intrinsics:
-        """Intrinsics for an image of unknown camera: f = diagonal, principal point centred."""
+        """Intrinsics for an image of unknown camera: f = :data:`DEFAULT_FOCAL_PER_DIAGONAL` x the
+        diagonal, principal point centred."""
         f = DEFAULT_FOCAL_PER_DIAGONAL * math.hypot(width, height)
         return cls(fx=f, fy=f, cx=width / 2.0, cy=height / 2.0, width=int(width), height=int(height))
 

@@ -100,10 +100,11 @@ class BodyFitConfig:
         default_focal_per_diagonal: None (the default) fits with the detections' intrinsics as
             parsed. A number: when the detections carry no camera (``camera_given`` False), fit
             with f = this x the image diagonal instead of :func:`Intrinsics.default_for_image`'s
-            f = diagonal (a horizontal field of view of 44-47 degrees, narrower than most
-            cameras': a phone's 26 mm-equivalent main camera is 0.60 x diagonal). The depth
-            scales with f, so the default's error is the body's depth error (issue 17). Stage I
-            only: the scene's camera (Stage II, ``result.json``) keeps the parsed intrinsics.
+            (:data:`holoscene.camera.DEFAULT_FOCAL_PER_DIAGONAL`, 0.6 since 2026-12-25, a phone's
+            26 mm equivalent; the diagonal before, a horizontal field of view of 44-47 degrees).
+            The depth scales with f, so the default's error is the body's depth error (issue
+            17). Stage I only: the scene's camera (Stage II, ``result.json``) keeps the parsed
+            intrinsics.
         walking_starts: False (the default): the starts are ``modes`` only. True: two more
             starts, ``walking_left`` and ``walking_right`` (:func:`walking_modes`: standing, arms
             down, one thigh swung forward with its knee bent, the other leg straight), whose

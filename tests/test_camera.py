@@ -64,4 +64,4 @@ def test_intrinsics_errors_name_the_field():
     with pytest.raises(InputError, match="camera.cy"):
         Intrinsics(1.0, 1.0, 0.0, float("nan"), 10, 10)
     k = Intrinsics.default_for_image(1280, 960)
-    assert k.fx == pytest.approx(1600.0) and (k.cx, k.cy) == (640.0, 480.0)
+    assert k.fx == pytest.approx(960.0) and (k.cx, k.cy) == (640.0, 480.0)  # 0.6 x the 1600 px diagonal

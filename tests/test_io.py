@@ -18,7 +18,7 @@ def test_coco17_round_trip_and_missing_feet():
     assert kps.shape == (23, 3)
     assert kps[INDEX["left_wrist"], 0] == pytest.approx(109.0)
     assert np.all(kps[17:, 2] == 0)
-    assert det.intrinsics.fx == pytest.approx(800.0) and not det.camera_given
+    assert det.intrinsics.fx == pytest.approx(480.0) and not det.camera_given  # 0.6 x the diagonal
 
 
 def test_openpose_json_maps_body25_order():

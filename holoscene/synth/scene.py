@@ -38,6 +38,11 @@ from holoscene.synth.body import (
 logger = logging.getLogger(__name__)
 
 INTERACTIONS = ("stand", "sit", "hand_on_table")
+#: the synthetic scenes' camera when none is drawn (``fov_deg`` None): f = the image diagonal, the
+#: fixed scene benchmark's camera since its first tables (a reader's default for an unknown
+#: camera is :data:`holoscene.camera.DEFAULT_FOCAL_PER_DIAGONAL`, which detections without a
+#: camera get)
+BENCHMARK_FOCAL_PER_DIAGONAL = 1.0
 SEATS = ("chair", "sofa", "bed")
 TABLES = ("table", "desk")
 FURNITURE = ("chair", "sofa", "bed", "table", "desk", "cabinet", "night_stand", "bookshelf")
@@ -61,8 +66,8 @@ class SynthSceneConfig:
     max_gt_penetration_m: float = 0.01  #: exact mesh depth; the check sees convex parts, a few mm more
     attempts: int = 40
     #: horizontal field of view (degrees) of the true camera: f = (width / 2) / tan(fov / 2),
-    #: square pixels, principal point centred; None: ``Intrinsics.default_for_image`` (f = the
-    #: image diagonal, 43.6 degrees at 640 x 480)
+    #: square pixels, principal point centred; None: f = :data:`BENCHMARK_FOCAL_PER_DIAGONAL` x
+    #: the image diagonal (43.6 degrees at 640 x 480)
     fov_deg: float | None = None
     #: the detections carry the true camera; False: none (``camera_given`` False and the
     #: intrinsics a reader assumes without one, ``Intrinsics.default_for_image``), as a photo
@@ -81,7 +86,9 @@ class SynthSceneConfig:
     def intrinsics(self) -> Intrinsics:
         """The true camera of a scene drawn with this configuration."""
         if self.fov_deg is None:
-            return Intrinsics.default_for_image(*self.image_size)
+            w, h = self.image_size
+            f = BENCHMARK_FOCAL_PER_DIAGONAL * math.hypot(w, h)
+            return Intrinsics(fx=f, fy=f, cx=w / 2.0, cy=h / 2.0, width=int(w), height=int(h))
         return stratified_intrinsics(self.image_size, self.fov_deg)
 
 

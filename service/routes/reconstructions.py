@@ -72,7 +72,7 @@ def _with_camera(inputs: ReconstructionInputs, camera: str) -> ReconstructionInp
     """Put the ``camera`` field's intrinsics into the detections document."""
     if inputs.detections is None:
         raise ApiError(422, "invalid_request", "camera intrinsics go with a detections file (with "
-                       "a photo alone the detector's keypoints use f = image diagonal)", "camera")
+                       "a photo alone its EXIF focal length or the default f = 0.6 x the image diagonal is used)", "camera")
     if "camera" in inputs.detections:
         raise ApiError(422, "invalid_request", "the detections file has a camera already",
                        "camera")
@@ -121,7 +121,7 @@ async def submit(
         description="detections JSON (the project's format or OpenPose JSON)")] = None,
     camera: Annotated[str | None, Form(
         description='intrinsics as JSON text {"fx", "fy", "cx", "cy"} (pixels), e.g. for '
-                    "OpenPose JSON; default f = image diagonal")] = None,
+                    "OpenPose JSON; default f = 0.6 x the image diagonal")] = None,
     options: Annotated[str | None, Form(
         description='options as JSON text, e.g. {"stage2": true} or {"camera_tilt": {"pitch": 0.26, '
                     '"roll": 0.0}} (a measured camera tilt, radians)')] = None,

@@ -93,8 +93,9 @@ def test_detections_carry_the_camera_only_when_given(drawn):
         assert ("camera" in b.observation.document) == b.camera_given
         if b.camera_given:
             assert det.intrinsics.fx == pytest.approx(b.body.intrinsics.fx)
-        else:  # the fit falls back to the default focal length (the image diagonal)
-            assert det.intrinsics.fx == pytest.approx(math.hypot(b.body.intrinsics.width, b.body.intrinsics.height))
+        else:  # the fit falls back to the default focal length (0.6 x the image diagonal)
+            assert det.intrinsics.fx == pytest.approx(0.6 * math.hypot(b.body.intrinsics.width,
+                                                                        b.body.intrinsics.height))
 
 
 def test_missing_swapped_and_occluded_keypoints(drawn):
@@ -160,9 +161,9 @@ def test_fit_intrinsics_option_only_without_a_camera(drawn):
     det = parse_detections(without.observation.document)
     w, h = without.body.intrinsics.width, without.body.intrinsics.height
     assert fit_intrinsics(det, BodyFitConfig()) == det.intrinsics
-    assert fit_intrinsics(det, BodyFitConfig()).fx == pytest.approx(math.hypot(w, h))
-    intr = fit_intrinsics(det, BodyFitConfig(default_focal_per_diagonal=0.6))
-    assert intr.fx == intr.fy == pytest.approx(0.6 * math.hypot(w, h))
+    assert fit_intrinsics(det, BodyFitConfig()).fx == pytest.approx(0.6 * math.hypot(w, h))
+    intr = fit_intrinsics(det, BodyFitConfig(default_focal_per_diagonal=0.8))
+    assert intr.fx == intr.fy == pytest.approx(0.8 * math.hypot(w, h))
     assert (intr.cx, intr.cy, intr.width, intr.height) == (w / 2, h / 2, w, h)
     det_given = parse_detections(given.observation.document)
     assert fit_intrinsics(det_given, BodyFitConfig(default_focal_per_diagonal=0.6)) == det_given.intrinsics

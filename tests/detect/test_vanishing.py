@@ -68,15 +68,16 @@ def test_known_focal_gives_the_drawing_s_pitch_and_roll(pitch_deg, roll_deg):
 @pytest.mark.parametrize("pitch_deg", [15.0, 22.0])
 def test_unknown_focal_is_found_from_the_horizontal_lines(pitch_deg):
     rgb = _room_drawing(math.radians(pitch_deg), math.radians(3.0), 420.0, seed=1)
-    cam = camera_from_image(rgb)  # no intrinsics: the default focal (800 px) is only the fallback
+    cam = camera_from_image(rgb)  # no intrinsics: the default focal (480 px) is only the fallback
     assert cam is not None and cam.focal_found
     assert cam.focal_px == pytest.approx(420.0, rel=0.08)
     # tan(pitch) scales with the focal length: 8 % of it moves a 22-degree pitch by 1.6 degrees
     # (measured: 15.05 at 422 px, 23.0 at 394 px)
     assert abs(math.degrees(cam.pitch) - pitch_deg) < 1.2
     assert abs(math.degrees(cam.roll) - 3.0) < 0.4
-    # with the default focal the pitch would be far off: tan(pitch) scales with the focal length
-    wrong = camera_from_segments(detect_segments(rgb), Intrinsics.default_for_image(640, 480), True)
+    # with a focal length taken as known but twice too long the pitch would be far off: tan(pitch)
+    # scales with it
+    wrong = camera_from_segments(detect_segments(rgb), Intrinsics(840.0, 840.0, 320.0, 240.0, 640, 480), True)
     assert abs(math.degrees(wrong.pitch) - pitch_deg) > 5.0
 
 

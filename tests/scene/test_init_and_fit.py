@@ -15,7 +15,7 @@ from holoscene.scene.boxes import box_corners_world, world_to_cam
 from holoscene.scene.init import SceneInitConfig, initialise_scene, layout_around, solve_boxes
 from holoscene.scene.templates import builtin_templates
 
-INTR = Intrinsics.default_for_image(640, 480)
+INTR = Intrinsics(800.0, 800.0, 320.0, 240.0, 640, 480)  # f = the diagonal: the scenes below were laid out for it
 PITCH, ROLL, FLOOR = 0.25, 0.03, -1.4
 
 

@@ -80,8 +80,8 @@ def test_a_stratified_scene_keeps_to_its_strata(anny_body, seed):
     assert 40.0 <= fov <= 90.0
     assert not scene.detections.camera_given
     diagonal = np.hypot(scene.intrinsics.width, scene.intrinsics.height)
-    assert scene.detections.intrinsics.fx == pytest.approx(diagonal)
-    assert abs(scene.detections.intrinsics.fx - scene.intrinsics.fx) > 50
+    assert scene.detections.intrinsics.fx == pytest.approx(0.6 * diagonal)  # a phone's 26 mm equivalent
+    assert scene.detections.intrinsics.fx != pytest.approx(scene.intrinsics.fx, rel=1e-6)  # not the truth
     # the keypoints are the true camera's pixels, whatever the detections claim
     kp = scene.body_keypoints_cam
     uv = kp[:, :2] / kp[:, 2:3] * scene.intrinsics.fx + [scene.intrinsics.cx, scene.intrinsics.cy]
