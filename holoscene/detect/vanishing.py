@@ -219,6 +219,11 @@ def _hypotheses(lines: _Lines, candidates: np.ndarray, count: int, scale: float)
     return pts * np.array([1.0, 1.0, 1.0 / scale])  # back to (x, y, w) with w in px units
 
 
+def _near_vertical(lines: _Lines, config: VanishingConfig) -> np.ndarray:
+    """(N,) the segments within ``vertical_window_deg`` of the image's v axis."""
+    return np.abs(lines.direction[:, 0]) <= math.sin(math.radians(config.vertical_window_deg))
+
+
 def _upright(points: np.ndarray, max_roll_deg: float) -> np.ndarray:
     """(H,) whether each homogeneous point (H, 3) (centred px) lies within ``max_roll_deg`` of the
     image's vertical axis (above or below the principal point; a direction: nearly vertical)."""
@@ -367,10 +372,8 @@ def _support(up: np.ndarray, focal: float, lines: _Lines, points: list[tuple[np.
     segments pointing at up's vanishing point within ``inlier_deg``; horizontal families: the
     vanishing points whose directions lie within ``horizontal_tol_deg`` of perpendicular to up,
     their segments not already vertical inliers."""
-    window = math.radians(config.vertical_window_deg)
-    near_vertical = np.abs(lines.direction[:, 0]) <= math.sin(window)
     vp = np.array([focal * up[0], focal * up[1], up[2]])
-    vertical = near_vertical & (_angles_to(vp[None], lines)[0] < math.radians(config.inlier_deg))
+    vertical = _near_vertical(lines, config) & (_angles_to(vp[None], lines)[0] < math.radians(config.inlier_deg))
     tol = math.sin(math.radians(config.horizontal_tol_deg))
     families = []
     for h, m in points:
@@ -449,8 +452,7 @@ def _vertical_point(lines: _Lines, height: int, scale: float,
                     config: VanishingConfig) -> tuple[np.ndarray, np.ndarray] | None:
     """The vertical vanishing point (3,) (centred px, homogeneous) and its inliers (N,) bool, or
     None when the verticals are weak (:class:`VanishingConfig`'s min_* thresholds)."""
-    window = math.radians(config.vertical_window_deg)
-    vertical = np.abs(lines.direction[:, 0]) <= math.sin(window)  # angle to the image's v axis
+    vertical = _near_vertical(lines, config)
     if vertical.sum() < config.min_inliers:
         return None
     hyps = _hypotheses(lines, np.nonzero(vertical)[0], config.pair_candidates, scale)
@@ -487,8 +489,7 @@ def _manhattan_up(lines: _Lines, found_point: tuple[np.ndarray, np.ndarray] | No
         up = _up_from_point(found_point[0], f or focal)
         if _upright_up(up, config):
             cands.append((up, f or focal, f is not None, None))
-    near_vertical = float(lines.length[np.abs(lines.direction[:, 0]) <= math.sin(
-        math.radians(config.vertical_window_deg))].sum())
+    near_vertical = float(lines.length[_near_vertical(lines, config)].sum())
     valid = []
     for up, f, fd, need in cands:
         length, vertical, families = _support(up, f, lines, points, config)
