@@ -63,11 +63,15 @@ class Intrinsics:
             raise InputError("image_size", f"must be positive, got {self.width}x{self.height}")
 
     @classmethod
+    def centred(cls, width: int, height: int, focal_px: float) -> Intrinsics:
+        """Square pixels of focal length ``focal_px``, principal point at the image centre."""
+        return cls(fx=focal_px, fy=focal_px, cx=width / 2.0, cy=height / 2.0, width=int(width), height=int(height))
+
+    @classmethod
     def default_for_image(cls, width: int, height: int) -> Intrinsics:
         """Intrinsics for an image of unknown camera: f = :data:`DEFAULT_FOCAL_PER_DIAGONAL` x the
         diagonal, principal point centred."""
-        f = DEFAULT_FOCAL_PER_DIAGONAL * math.hypot(width, height)
-        return cls(fx=f, fy=f, cx=width / 2.0, cy=height / 2.0, width=int(width), height=int(height))
+        return cls.centred(width, height, DEFAULT_FOCAL_PER_DIAGONAL * math.hypot(width, height))
 
     def matrix(self) -> np.ndarray:
         """The 3x3 calibration matrix K, float64."""

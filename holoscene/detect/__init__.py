@@ -186,8 +186,7 @@ def exif_intrinsics(image: bytes | str | Path, width: int, height: int) -> Intri
     f = exif_focal_px(image, width, height)
     if f is None:
         return None
-    return Intrinsics(fx=round(f, 3), fy=round(f, 3), cx=width / 2.0, cy=height / 2.0, width=int(width),
-                      height=int(height))
+    return Intrinsics.centred(width, height, round(f, 3))
 
 
 __all__ = [

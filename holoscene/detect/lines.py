@@ -311,11 +311,9 @@ def detect_segments_multiscale(rgb: np.ndarray, config: SegmentConfig = SegmentC
             k = side / fine
             found.append(detect_segments(rgb, replace(config, max_working_side=side, min_length=config.min_length * k,
                                                        min_piece_length=config.min_piece_length * k)))
-    ends = np.concatenate([f.endpoints for f in found])
-    strength = np.concatenate([f.strength for f in found])
-    d = ends[:, 2:] - ends[:, :2]
-    order = np.argsort(-np.hypot(d[:, 0], d[:, 1]), kind="stable")
-    return Segments(ends[order], strength[order])
+    both = Segments(np.concatenate([f.endpoints for f in found]), np.concatenate([f.strength for f in found]))
+    order = np.argsort(-both.lengths, kind="stable")
+    return Segments(both.endpoints[order], both.strength[order])
 
 
 def drop_inside(segments: Segments, boxes: np.ndarray) -> Segments:

@@ -26,10 +26,10 @@ Steps of :func:`camera_from_segments`:
    (``min_inliers``, ``min_inlier_share``). The best explains the most length. A slanted family
    (a rail, a leaning shelf) longer than the room's verticals wins step 1 but not this: the
    room's verticals and floor-plan families together explain more.
-4. Up (and, without a given focal length, the focal length) by least squares on the chosen
-   segments' interpretation planes (:func:`_fit_up`); pitch and roll from it, their spread from
-   the fit's sandwich covariance scaled by ``sigma_scale``, a floor for what the fit does not
-   see, and a default focal length's own spread.
+4. Up by least squares on the chosen segments' interpretation planes (:func:`_fit_up`; the
+   focal length stays the hypothesis's); pitch and roll from it, their spread from the fit's
+   sandwich covariance scaled by ``sigma_scale``, a floor for what the fit does not see, and the
+   focal length's own spread (found or the default).
 
 Returns None when the lines are weak (no hypothesis confirmed by enough verticals, too little
 inlier length, or a spread above ``max_sigma_deg``): the caller then keeps the camera the
@@ -289,6 +289,15 @@ def _focal_range(width: int, config: VanishingConfig) -> tuple[float, float]:
     return config.focal_range[0] * width, config.focal_range[1] * width
 
 
+def _perpendicular_focal(p: np.ndarray, q: np.ndarray, lo: float, hi: float) -> float | None:
+    """The focal length (px) that makes the directions of the vanishing points p and q (3,)
+    (centred px, homogeneous, both finite) perpendicular, f^2 = -(p_x q_x + p_y q_y) / (p_w q_w),
+    when it lies in [lo, hi]; else None."""
+    denom = p[2] * q[2]
+    f_sq = -(p[0] * q[0] + p[1] * q[1]) / denom if abs(denom) > 1e-300 else -1.0
+    return math.sqrt(f_sq) if f_sq > 0 and lo <= math.sqrt(f_sq) <= hi else None
+
+
 def _find_focal(point: np.ndarray, horizontals: list[tuple[np.ndarray, np.ndarray]], width: int,
                 config: VanishingConfig) -> float | None:
     """The focal length (px) from horizontal vanishing points H (:func:`_points` among the other
@@ -301,10 +310,9 @@ def _find_focal(point: np.ndarray, horizontals: list[tuple[np.ndarray, np.ndarra
     if abs(vw) * hi < 1e-3 * math.hypot(vx, vy):  # vertical point at infinity
         return None
     for h, _ in horizontals:
-        denom = h[2] * vw
-        f_sq = -(h[0] * vx + h[1] * vy) / denom if abs(denom) > 1e-300 else -1.0
-        if f_sq > 0 and lo <= math.sqrt(f_sq) <= hi:
-            return math.sqrt(f_sq)
+        f = _perpendicular_focal(h, point, lo, hi)
+        if f is not None:
+            return f
     return None
 
 
@@ -336,7 +344,7 @@ def _candidates(points: list[tuple[np.ndarray, np.ndarray]], lines: _Lines, foca
     points with ``min_horizon_length`` of inliers each and perpendicular directions (within
     ``horizon_orthogonal_tol_deg``) taken as the room's two horizontal ones (up = d1 x d2: the
     horizon is the line through them; without a given focal length, the one that makes them
-    perpendicular, f^2 = -(x1 x2 + y1 y2) / (w1 w2), when that lies in ``focal_range``; a pair
+    perpendicular (:func:`_perpendicular_focal`), when that lies in ``focal_range``; a pair
     with a point at infinity keeps the default focal length). Only upright cameras
     (:func:`_upright_up`) are kept."""
     lo, hi = _focal_range(width, config)
@@ -355,10 +363,10 @@ def _candidates(points: list[tuple[np.ndarray, np.ndarray]], lines: _Lines, foca
             f, found = focal, False
             # a point past 100 image diagonals is at infinity: the pair then keeps the focal length
             if not focal_given and min(abs(h[2]) * 100.0 * scale - math.hypot(h[0], h[1]) for h in (h1, h2)) > 0:
-                f_sq = -(h1[0] * h2[0] + h1[1] * h2[1]) / (h1[2] * h2[2])
-                if not (f_sq > 0 and lo <= math.sqrt(f_sq) <= hi):
+                got = _perpendicular_focal(h1, h2, lo, hi)
+                if got is None:
                     continue  # no focal length in range makes them perpendicular
-                f, found = math.sqrt(f_sq), True
+                f, found = got, True
             d1, d2 = _direction(h1, f), _direction(h2, f)
             if abs(float(d1 @ d2)) <= math.sin(math.radians(config.horizon_orthogonal_tol_deg)):
                 out.append((_signed_up(np.cross(d1, d2)), f, found, 3 if found else 2))

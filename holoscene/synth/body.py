@@ -105,7 +105,7 @@ class SynthConfig:
 
     def intrinsics(self) -> Intrinsics:
         w, h = self.image_size
-        return Intrinsics(fx=self.focal_px, fy=self.focal_px, cx=w / 2.0, cy=h / 2.0, width=w, height=h)
+        return Intrinsics.centred(w, h, self.focal_px)
 
 
 @dataclass(frozen=True)
@@ -527,8 +527,7 @@ def stratified_intrinsics(image_size: tuple[int, int], fov_deg: float) -> Intrin
     """Square-pixel intrinsics of horizontal field of view ``fov_deg`` (degrees), principal point
     at the centre of an image of (width, height) px."""
     w, h = image_size
-    f = 0.5 * w / math.tan(0.5 * _D(fov_deg))
-    return Intrinsics(fx=f, fy=f, cx=w / 2.0, cy=h / 2.0, width=int(w), height=int(h))
+    return Intrinsics.centred(w, h, 0.5 * w / math.tan(0.5 * _D(fov_deg)))
 
 
 def _project_np(points_cam: np.ndarray, intr: Intrinsics) -> np.ndarray:

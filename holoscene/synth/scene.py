@@ -86,9 +86,7 @@ class SynthSceneConfig:
     def intrinsics(self) -> Intrinsics:
         """The true camera of a scene drawn with this configuration."""
         if self.fov_deg is None:
-            w, h = self.image_size
-            f = BENCHMARK_FOCAL_PER_DIAGONAL * math.hypot(w, h)
-            return Intrinsics(fx=f, fy=f, cx=w / 2.0, cy=h / 2.0, width=int(w), height=int(h))
+            return Intrinsics.centred(*self.image_size, BENCHMARK_FOCAL_PER_DIAGONAL * math.hypot(*self.image_size))
         return stratified_intrinsics(self.image_size, self.fov_deg)
 
 
