@@ -173,7 +173,7 @@ def _estimate_scene(scene: Path, lu: subprocess.Popen | None, methods: list[str]
     est: dict[str, tuple | None] = {}
     times: dict[str, float] = {}
     rec = {"scene": scene.name, "truth_deg": [math.degrees(cam["pitch"]), math.degrees(cam["roll"])],
-           "focal_true": cam["fx"]}
+           "focal_true": cam["fx"], "focal_default": Intrinsics.default_for_image(w, h).fx}
     lines_cam = None
     if "lines, K given" in methods or "scene + lines" in methods:
         est["lines, K given"], times["lines, K given"], lines_cam = _lines(rgb, doc, intr)
@@ -315,6 +315,25 @@ def _print_table(results: dict) -> None:
                   f"{100 * r['gave_up'] / max(r['scenes'], 1):.0f} % | {r['seconds_median']:.3f} |")
 
 
+def _print_focal_table(records: dict) -> None:
+    """The focal length each row without a known one hands on (the lines' when reported, else
+    the default 0.6 x the diagonal) against the truth: |f / f_true - 1|, over every scene."""
+    import numpy as np
+
+    print("\n| set | focal length from | scenes | reported by the lines | median error | within 10 / 20 % "
+          "| beyond 40 % |")
+    print("|---|---|---|---|---|---|---|")
+    for set_name, recs in records.items():
+        for key, label in (("focal_found", "lines, image alone"), ("photo_focal", "photo path"), (None, "default")):
+            if key is not None and not any(key in r for r in recs):
+                continue
+            used = [(r.get(key) if key else None) or r["focal_default"] for r in recs]
+            err = np.array([abs(f / r["focal_true"] - 1.0) for f, r in zip(used, recs)])
+            reported = sum(1 for r in recs if key and r.get(key))
+            print(f"| {set_name} | {label} | {len(recs)} | {reported} | {100 * np.median(err):.1f} % | "
+                  f"{100 * np.mean(err <= 0.1):.0f} / {100 * np.mean(err <= 0.2):.0f} % | {100 * np.mean(err > 0.4):.0f} % |")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dirs", nargs="*", type=Path, help="rendered scene sets; the first is the tuning set")
@@ -346,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
             lu.stdin.close()
             lu.wait(timeout=30)
     _print_table(results)
+    _print_focal_table(records)
     warp = None
     if args.warp:
         warp = run_warp(args.dirs[0] if args.dirs else None)

@@ -103,6 +103,14 @@ class VanishingConfig:
     min_horizontal_inliers: int = 3
     #: spread of log(focal) when it was found: its scatter on the rendered tuning scenes
     found_log_focal_sigma: float = 0.12
+    #: a found focal length more than this (log) from the default guess (the intrinsics' when
+    #: not given: 0.6 x the diagonal, a phone's main camera) is not reported as the camera's,
+    #: which keeps the default; up keeps the fit with it. On the rendered tuning scenes 4 of 21
+    #: found ones lay beyond 1.5 x (0.4) of the default and in all 4 the default was nearer the
+    #: truth (found 0.56-1.94 x the true focal length, default 0.93-1.22 x). Fitting up again
+    #: with the default, on the verticals alone, lost one of them within 5 degrees (83 -> 79 %)
+    #: and was not kept. None: a found focal length is always reported
+    max_focal_log_ratio: float | None = 0.4
     #: a horizontal vanishing point belongs to the room's floor plan when its direction is within
     #: this angle of perpendicular to up; its segments then join the final fit of up
     horizontal_tol_deg: float = 2.0
@@ -139,9 +147,11 @@ class LinesCamera:
     Attributes:
         pitch, roll: radians (conventions of :mod:`holoscene.camera`).
         pitch_sigma, roll_sigma: their spreads (radians, one standard deviation).
-        focal_px: the focal length used (pixels): found from the lines when ``focal_found``,
-            else the intrinsics'.
-        focal_found: whether the focal length came from the lines.
+        focal_px: the focal length the fit of up used (pixels): found from the lines when
+            ``focal_found`` or when one was found beyond ``max_focal_log_ratio`` of the
+            default, else the intrinsics'.
+        focal_found: whether the focal length came from the lines and is reported as the
+            camera's (:func:`detections_entries`).
         vanishing_point: (3,) homogeneous pixel coordinates of the vertical vanishing point
             (u, v, w): the point (u / w, v / w), at infinity when w = 0.
         inliers: number of segments in the fit (pointing at it or at a horizontal vanishing
@@ -576,6 +586,9 @@ def camera_from_segments(segments: Segments, intr: Intrinsics, focal_given: bool
     if max(p_sigma, r_sigma) > math.radians(config.max_sigma_deg):
         logger.debug("lines: spread %.1f / %.1f deg too wide", math.degrees(p_sigma), math.degrees(r_sigma))
         return None
+    if found and config.max_focal_log_ratio is not None and abs(math.log(focal / float(intr.fx))) > config.max_focal_log_ratio:
+        logger.debug("lines: focal length %.0f px found, %.2f x the default: not reported", focal, focal / intr.fx)
+        found = False
     point = np.array([focal * up[0], focal * up[1], up[2]])  # the vertical vanishing point, centred px
     vp = np.array([point[0] + intr.cx * point[2], point[1] + intr.cy * point[2], point[2]])
     used = vertical | np.any([m for _, m in families], axis=0) if families else vertical

@@ -81,6 +81,18 @@ def test_unknown_focal_is_found_from_the_horizontal_lines(pitch_deg):
     assert abs(math.degrees(wrong.pitch) - pitch_deg) > 5.0
 
 
+def test_a_found_focal_length_far_from_the_default_is_not_reported():
+    # a long lens (880 px, 1.8 x the default 480 px): found, used for up, not given as the camera
+    rgb = _room_drawing(math.radians(20.0), math.radians(2.0), 880.0, seed=1)
+    kept = camera_from_image(rgb, config=VanishingConfig(max_focal_log_ratio=None))
+    assert kept is not None and kept.focal_found and kept.focal_px == pytest.approx(880.0, rel=0.08)
+    cam = camera_from_image(rgb)
+    assert cam is not None and not cam.focal_found and cam.focal_px == pytest.approx(kept.focal_px)
+    assert (cam.pitch, cam.roll, cam.pitch_sigma) == pytest.approx((kept.pitch, kept.roll, kept.pitch_sigma))
+    assert "camera" not in detections_entries(cam, 640, 480) and "camera" in detections_entries(kept, 640, 480)
+    # within 1.5 x of the default it is reported (420 px: the test above)
+
+
 def test_the_entries_parse_as_a_tilt_and_a_camera_from_the_lines():
     cam = camera_from_image(_room_drawing(math.radians(15.0), 0.0, 420.0, seed=1))
     doc = {"image_size": [640, 480], "objects": [{"category": "chair", "bbox": [10, 10, 50, 60]}],
