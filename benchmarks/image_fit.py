@@ -21,8 +21,9 @@ true keypoints: a detector gives keypoints, not a silhouette); furniture recall 
 fitted: scenes with a reconstruction; mean |pitch| and |roll| error (degrees) and camera
 height error (cm) over fitted scenes; 3D IoU (%) of the matched objects (world boxes, as
 benchmarks/scene_fit.py); PJE and p-PJE (mm, camera frame) of the matched people; physics
-check pass rate (%, ``physics_check.check_scene`` on the scene as a reconstruction writes it);
-median seconds per stage. The same columns per stratum (how many people of the ground truth are
+check pass rate (%, ``physics_check.check_scene`` on the scene as a reconstruction writes it)
+and share free of hard failures (hard_free, %: the classes of ``benchmarks/scene_fit.py``), with
+a count of the fitted scenes per failure class; median seconds per stage. The same columns per stratum (how many people of the ground truth are
 countable: 0, 1 or 2), and person recall, PJE and p-PJE per interaction of the true person
 (stand, sit, hand_on_table, crouch).
 """
@@ -188,12 +189,15 @@ def reconstruction_errors(rec, gt: dict, scores: dict, model, check: bool) -> di
         verts = rec.bodies[0].vertices if rec.bodies else None
         faces = model.faces.numpy() if rec.bodies else None
         try:
-            result = check_metrics(physics_scene(snap, verts, rec.templates, faces), physics_check.CheckConfig())
+            others = tuple(b.vertices for b in rec.bodies[1:])  # every person, as the product writes the scene
+            result = check_metrics(physics_scene(snap, verts, rec.templates, faces, others), physics_check.CheckConfig())
         except physics_check.SceneInputError as exc:  # the check refuses the scene (a flat box): it fails
             logging.getLogger("image_fit").warning("%s: the physics check refused the scene: %s", scores["scene"], exc)
             row["check_error"] = f"{exc} (box sizes {np.round(np.asarray(snap.size), 4).tolist()})"
-            result = {"check_pass": 0.0}
+            result = {"check_pass": 0.0, "hard_free": 0.0, "failures": ["check refused"]}
         row["check_pass"] = result["check_pass"]
+        row["hard_free"] = result["hard_free"]
+        row["failures"] = result["failures"]
         row["t_check"] = time.perf_counter() - t
     return row
 
@@ -222,6 +226,7 @@ def summarise(rows: list[dict]) -> dict:
         "iou3d": 100 * _mean([v for r in fitted for v in r["iou3d"]]),
         "pje_mm": _mean([v for r in fitted for v in r["pje"]]), "ppje_mm": _mean([v for r in fitted for v in r["ppje"]]),
         "check_pass": _mean([r["check_pass"] for r in fitted if "check_pass" in r]),
+        "hard_free": _mean([r["hard_free"] for r in fitted if "hard_free" in r]),
         "check_refused": sum("check_error" in r for r in fitted),
     }
 
@@ -266,7 +271,7 @@ def per_interaction(rows: list[dict]) -> dict[str, dict]:
 
 SUMMARY_COLUMNS = ("scenes", "people", "person_recall", "false_people", "objects", "furn_recall", "furn_precision",
                    "fitted", "failed", "pitch_deg", "roll_deg", "height_cm", "iou3d", "pje_mm", "ppje_mm", "check_pass",
-                   "check_refused")
+                   "hard_free", "check_refused")
 
 
 def _summary_line(name: str, s: dict, cols: tuple[str, ...] = SUMMARY_COLUMNS) -> str:
@@ -287,6 +292,16 @@ def print_tables(results: dict[str, list[dict]]) -> None:
         cells = [f"{k} {v['people']}, {v['person_recall']:.0f} %, {v['pje_mm']:.0f} / {v['ppje_mm']:.0f} "
                  f"({v['pje_n']})" for k, v in per_interaction(rows).items()]
         print(f"  {name}: " + "; ".join(cells))
+    from scene_fit import HARD_FAILURES
+
+    print("\nphysics check failures (fitted scenes per class; hard: " + ", ".join(HARD_FAILURES) + ")")
+    for name, rows in results.items():
+        counts: dict[str, int] = {}
+        for r in rows:
+            for c in sorted(set(r.get("failures", []))):
+                counts[c] = counts.get(c, 0) + 1
+        print(f"  {name}: " + ("; ".join(f"{c} {n}" for c, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+                               or "none recorded"))
     print("\nfurniture per category: ground truth / predictions / matched -> recall %, precision %")
     cats = sorted({c for rows in results.values() for c in per_category(rows)})
     print(f"{'row':20s}" + "".join(f"{c:>26s}" for c in cats))

@@ -133,18 +133,21 @@ HARD_FAILURES = ("body-floor penetration", "body-object penetration", "object-ob
 SOFT_FAILURES = ("body unbalanced", "body falls", "simulation warning")
 
 
-def physics_scene(snap, body_vertices_cam, templates, body_faces) -> physics_check.Scene:
+def physics_scene(snap, body_vertices_cam, templates, body_faces,
+                  other_bodies_cam: tuple[np.ndarray, ...] = ()) -> physics_check.Scene:
     """The physics check's scene of one snapshot, as a reconstruction writes it (objects: unit
-    templates under their box transform; the body in the world frame with its part labels)."""
+    templates under their box transform; the body in the world frame with its part labels, and
+    every further person's body, ``other_bodies_cam`` (V, 3) camera-frame vertices each, beside it)."""
     meshes = [physics_check.SceneMesh(f"object:{k}_{t.category}", "object", t.vertices, t.faces,
                                       box_matrix(snap.centre[k], snap.size[k], float(snap.yaw[k])),
                                       template=t.name)
               for k, t in enumerate(templates)]
-    if body_vertices_cam is not None:
-        verts = body_vertices_cam @ world_from_cam(snap.pitch, snap.roll).numpy().T
+    bodies = ([] if body_vertices_cam is None else [body_vertices_cam]) + list(other_bodies_cam)
+    for k, vertices in enumerate(bodies):
+        verts = vertices @ world_from_cam(snap.pitch, snap.roll).numpy().T
         labels, names = body_part_labels(len(verts))
-        meshes.append(physics_check.SceneMesh("body", "body", verts, body_faces, part_labels=labels,
-                                              part_names=names))
+        meshes.append(physics_check.SceneMesh("body" if k == 0 else f"body:{k}", "body", verts, body_faces,
+                                              part_labels=labels, part_names=names))
     return physics_check.Scene(tuple(meshes), float(snap.floor_y))
 
 
