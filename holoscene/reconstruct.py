@@ -4,10 +4,12 @@
 
 1. Stage I body (:func:`holoscene.fit_body.fit_people`) for every person;
 2. the geometric scene initialisation (:mod:`holoscene.scene.init`) from the object boxes, the
-   size priors and the first fitted body (its soles and up direction);
+   size priors and the first fitted body (its soles and up direction; every further person's
+   feet join the floor fit, ``others_on_floor``);
 3. Stage I scene refinement (:func:`holoscene.fit_scene.fit_scene_stage1`);
-4. Stage II (:func:`holoscene.fit_joint.fit_joint`) with the first fitted body (others keep
-   their Stage I fit);
+4. Stage II (:func:`holoscene.fit_joint.fit_joint`) with the first fitted body, the scene and
+   the body together; then each further person's body alone in that scene (``stage2_others``:
+   physics terms, settle, lean; the scene held);
 5. the result: :class:`Reconstruction`, serialised by :func:`result_json`; the GLB and the
    overlay picture by :func:`write_outputs`.
 
@@ -63,6 +65,13 @@ class ReconstructConfig:
     #: a box under a sitting body that no detection puts anything under (holoscene.scene.inferred)
     seat: SeatConfig = field(default_factory=SeatConfig)
     stage2: bool = True
+    #: every further person gets Stage II's body side too (its physics terms, the settle, the
+    #: lean), in the scene as the first person's Stage II leaves it, the scene held fixed; False:
+    #: they keep their Stage I fit (before 2026-12-25: floating or sunk in the check)
+    stage2_others: bool = True
+    #: every further person's feet join the initialiser's floor fit beside the first's (one
+    #: foot point each, :func:`holoscene.scene.init.initialise_scene`); False: the first's alone
+    others_on_floor: bool = True
     mesh_library: str | None = None
 
     def to_dict(self) -> dict:
@@ -200,10 +209,11 @@ def fit_noise(fit: PersonFit) -> float | None:
 
 
 def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel | None,
-                 config: ReconstructConfig) -> tuple[SceneState, list[str], list[Template], list[str]]:
+                 config: ReconstructConfig, others: tuple[PersonFit, ...]) -> tuple[SceneState, list[str],
+                                                                                    list[Template], list[str]]:
     """The scene's state after the initialiser, its objects' category names, templates and
     sources ("detection", or :data:`~holoscene.scene.inferred.INFERRED_SEAT` for a seat added
-    under a sitting body)."""
+    under a sitting body). ``others``: the further people, whose feet join the floor fit."""
     cats = [resolve_category(o.category) for o in detections.objects]
     library = load_library(config.mesh_library) if config.mesh_library else None
     templates = [templates_for(c.name, library)[0] for c in cats]
@@ -216,7 +226,9 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
                             None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
                             None if fit is None or model is None else root_up(model, fit.params),
                             _tilt_prior(detections), _solids(templates, config.stage1.sdf_resolution),
-                            None if fit is None or not config.init.body_noise_gain else fit_noise(fit))
+                            None if fit is None or not config.init.body_noise_gain else fit_noise(fit),
+                            () if model is None else tuple(o.vertices[model.region_vertex_ids("soles").numpy()]
+                                                           for o in others))
     sources = ["detection"] * len(cats)
     grown = None if fit is None or model is None else _with_inferred_seat(init, fit, model, config.seat,
                                                                           detections.intrinsics)
@@ -238,6 +250,26 @@ def _refresh_layout(state: SceneState, bodies: list[BodySnapshot], config: Scene
     pts += [b.vertices @ rot.T for b in bodies]
     c, s = layout_around(np.concatenate(pts), float(state.floor_y), config)
     state.layout_centre, state.layout_size = torch.tensor(c, dtype=torch.float32), torch.tensor(s, dtype=torch.float32)
+
+
+def _stage2_others(state: SceneState, detections: Detections, model: BodyModel, fits: list[PersonFit],
+                   bodies: list[BodySnapshot], config: ReconstructConfig, report: Progress) -> list[dict]:
+    """Stage II's body side for every person after the first (``bodies[1:]`` replaced in place):
+    :func:`holoscene.fit_joint.fit_joint` with the scene held (no scene steps, no objects moved
+    out of the body at the end), so the first person's joint fit stays as it is. Returns each
+    one's log (support, lean, rescales)."""
+    held = replace(config.joint, optimise_scene=False, clear_iterations=0)
+    logs = []
+    for k in range(1, len(fits)):
+        report(f"stage2: person {fits[k].index}", 0.6 + 0.3 * k / len(fits))
+        person = detections.people[fits[k].index]
+        body = (model, fits[k], BodyTerms(model, person, fits[k], detections.intrinsics, config.body))
+        params, log = fit_joint(state, detections.intrinsics, body, held)
+        if params is not None:
+            bodies[k] = _body_snapshot(model, params)
+        logs.append({"index": fits[k].index, **{key: log[key] for key in ("support", "lean_deg", "body_rescale",
+                                                                           "settle_rescale", "physics")}})
+    return logs
 
 
 def reconstruct(detections: Detections, model: BodyModel, config: ReconstructConfig = ReconstructConfig(),
@@ -262,11 +294,12 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
     report("stage1_body", 0.4)
     t = time.perf_counter()
     first = fits[0] if fits else None
-    state, categories, templates, sources = _scene_state(detections, first, model, config)
+    others = tuple(fits[1:]) if config.others_on_floor else ()
+    state, categories, templates, sources = _scene_state(detections, first, model, config, others)
     seated = None if first is None or not config.stage2 else seated_alternative(first, model, state, config.joint)
     if seated is not None:  # a sitting start with a seat under it: the scene starts again from it
         first = fits[0] = seated
-        state, categories, templates, sources = _scene_state(detections, first, model, config)
+        state, categories, templates, sources = _scene_state(detections, first, model, config, others)
     scene_init = _snapshot(state)
     timings["scene_init"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -289,6 +322,8 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
         timings.update({f"stage2_{k}": v for k, v in log.items() if k.endswith("seconds")})
         stage2_log = {k: v for k, v in log.items() if not k.endswith("seconds")}
         stage2_log["pose_from_scene"] = None if seated is None else seated.mode
+        if config.stage2_others and len(fits) > 1:
+            stage2_log["others"] = _stage2_others(state, detections, model, fits, bodies, config, report)
     timings["stage2"] = time.perf_counter() - t
     _refresh_layout(state, bodies, config.init)
     # a reused body fit took its time elsewhere: count it once

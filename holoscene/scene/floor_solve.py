@@ -159,7 +159,8 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
         yaw: (N,) fixed yaws (radians). xz0: (N, 2) start floor positions; size0: (N, 3) start
             sizes. pitch, roll, floor_y: the start camera (kept when ``optimise_camera`` is off).
         camera_priors: priors on pitch and roll (used with ``optimise_camera``).
-        foot_point_cam: (3,) a body's foot point (camera frame) that should lie on the floor, or None.
+        foot_point_cam: (3,) a body's foot point (camera frame) that should lie on the floor, or
+            (F, 3) one per body, or None.
         outline: (N, P, 3) unit-cube points bounding each row's image box (its template's hull);
             None: the box corners.
         covariance: also the camera's covariance (:attr:`FloorSolution.camera_cov`, with
@@ -195,7 +196,7 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
             target = ray_angles(up, frame)
             up_priors += [(frame, i, float(target[i]), sigma)
                           for i, sigma in ((0, pr.roll_sigma), (1, pr.pitch_sigma)) if sigma]
-    foot = None if foot_point_cam is None else torch.tensor(np.asarray(foot_point_cam, dtype=np.float64))
+    foot = None if foot_point_cam is None else torch.tensor(np.asarray(foot_point_cam, dtype=np.float64).reshape(-1, 3))
     lo, hi = np.log(config.min_height_m), np.log(config.max_height_m)
 
     def floor_of(c: torch.Tensor) -> torch.Tensor:
@@ -225,12 +226,13 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
         up = _floor_normal_cam(c[0], c[1])
         for frame, i, target, sigma in up_priors:
             total = total + _soft_l1((ray_angles(up, frame)[i] - target) / sigma)
-        if foot is not None:
-            # the floor is {x : up . x = floor_y}; the foot's ray meets it at t * foot
-            along = (up * foot).sum()
-            if float(along.detach()) < -1e-6:
-                t = floor_of(c) / along
-                total = total + _soft_l1(torch.log(t.clamp(min=1e-3)) / config.foot_sigma)
+        for point in () if foot is None else foot:
+            # the floor is {x : up . x = floor_y}; the foot's ray meets it at t * foot. A foot at
+            # or over the horizon counts as 20 x too near (log 20 = 30 sigmas): dropping its term
+            # there let the solve escape to a floor above two people's feet (pitch 30 degrees off)
+            floor = floor_of(c)
+            t = floor / torch.minimum((up * point).sum(), 0.05 * floor)
+            total = total + _soft_l1(torch.log(t.clamp(min=1e-3)) / config.foot_sigma)
         return total
 
     leaves = [x, z, log_size] + ([cam] if optimise_camera else [])

@@ -426,7 +426,8 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                      sole_points_cam: np.ndarray | None, config: SceneInitConfig,
                      outline: np.ndarray | None = None, body_root_up_cam: np.ndarray | None = None,
                      measured_tilt: CameraPrior | None = None, solids: TemplateSolids | None = None,
-                     body_noise: float | None = None) -> SceneInit:
+                     body_noise: float | None = None,
+                     other_sole_points_cam: tuple[np.ndarray, ...] = ()) -> SceneInit:
     """Objects, floor, camera pitch/roll and layout from 2D boxes, size priors and an optional body.
 
     Args:
@@ -446,6 +447,9 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             chosen so that the templates do not overlap (``config.overlap``); None: each on its own.
         body_noise: the body fit's RMS 2D keypoint error over its keypoints' image extent
             (dimensionless), which widens the body's priors (``config.body_noise_gain``); None: not.
+        other_sole_points_cam: (S, 3) sole points (camera frame) of each further person: each one's
+            foot point joins the floor fit beside the body's (``body_support_weight``), its up
+            direction and pose do not.
     """
     boxes_2d = np.asarray(boxes_2d, dtype=np.float64).reshape(-1, 4)
     sizes = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
@@ -469,15 +473,15 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
         rot = world_from_cam(pitch, roll).numpy()
         pts = [(centre - np.array([0.0, 1.0, 0.0]) * sizes[:, 1:2] / 2) @ rot]  # object bottoms, camera frame
         weights = [np.ones(len(centre))]
-        if sole_points_cam is not None:
-            pts.append(foot_point(sole_points_cam, body_up if body_up is not None else default_up))
+        for soles in ([] if sole_points_cam is None else [sole_points_cam]) + list(other_sole_points_cam):
+            pts.append(foot_point(soles, body_up if body_up is not None else default_up))
             weights.append(np.array([config.body_support_weight if len(centre) else 1.0]))
         pts_all, w_all = np.concatenate(pts), np.concatenate(weights)
         if len(pts_all) and w_all.sum() > 0:
             pitch, roll, floor_y = fit_floor(pts_all, w_all, priors, config)
-    foot = None
-    if sole_points_cam is not None:
-        foot = foot_point(sole_points_cam, body_up if body_up is not None else default_up)[0]
+    feet = [foot_point(soles, body_up if body_up is not None else default_up)[0]
+            for soles in ([] if sole_points_cam is None else [sole_points_cam]) + list(other_sole_points_cam)]
+    foot = None if not feet else feet[0] if len(feet) == 1 else np.stack(feet)
     if config.floor_solve and len(boxes_2d):
         cam_priors = [camera]
         if body_up is not None:

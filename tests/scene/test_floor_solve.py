@@ -59,6 +59,26 @@ def test_a_body_foot_on_the_floor_sets_the_height_without_objects():
     assert abs(sol.floor_y - FLOOR) < 0.01
 
 
+def test_two_people_s_feet_at_two_depths_give_the_pitch_that_one_foot_cannot():
+    # no objects, a weak pitch prior 6 degrees off: one foot sets the height only, two feet 2.5
+    # and 6 m away (two people) pull the floor plane, hence the pitch, to the truth (before the
+    # foot term held over the horizon the solve escaped to a floor above both feet, 30 deg off)
+    rot = world_from_cam(PITCH, ROLL).numpy()
+    feet = np.stack([rot.T @ np.array([0.3, FLOOR, -2.5]), rot.T @ np.array([-0.4, FLOOR, -6.0])])
+    prior = [CameraPrior(PITCH + math.radians(6.0), ROLL, 0.15, 0.01)]
+
+    def solve(foot):
+        return solve_on_floor(np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2)), np.ones((0, 3)),
+                              PITCH + math.radians(6.0), ROLL, -1.0, INTR, True, prior, foot, FloorSolveConfig())
+
+    one, two = solve(feet[0]), solve(feet)
+    assert abs(one.pitch - PITCH) > math.radians(5.5)  # the prior decides it
+    assert abs(two.pitch - PITCH) < math.radians(1.0)  # measured 0.78: the prior still pulls a little
+    assert abs(two.floor_y - FLOOR) < 0.08
+    # a (1, 3) array is the single foot point
+    assert solve(feet[:1]).pitch == one.pitch
+
+
 def test_the_outline_bounds_the_placed_mesh_image_box_where_the_box_corners_do_not():
     tmpl = next(t for t in builtin_templates("table") if t.name == "table/pedestal")
     centre, size, yaw = torch.tensor([[0.2, -1.0, -3.0]]), torch.tensor([[1.2, 0.75, 0.8]]), torch.tensor([0.4])

@@ -287,6 +287,41 @@ def test_settle_puts_a_standing_body_on_the_floor_with_its_image_unchanged(model
     assert depth_ratio == pytest.approx(factor, abs=5e-3)
 
 
+def test_a_second_person_gets_stage2_and_stands_on_the_floor_too(model):
+    """Every person after the first gets Stage II's body side in the scene the first leaves (the
+    scene held): it is rescaled onto the floor like the first; without it, its Stage I fit stays
+    (and floats or sinks in the physics check). Its feet join the initialiser's floor fit."""
+    from holoscene.camera import world_from_cam
+    from holoscene.scene.inferred import SeatConfig
+
+    doc = json.loads((EXAMPLE.parent / "standing.json").read_text())
+    kps = np.array(doc["people"][0]["keypoints"], dtype=np.float64)
+    far = kps.copy()  # the same person farther away: scaled about the principal point (a level horizon)
+    far[:, :2] = np.array([640.0, 360.0]) + 0.6 * (kps[:, :2] - np.array([640.0, 360.0])) + np.array([300.0, 0.0])
+    doc["people"].append({"format": doc["people"][0]["format"], "keypoints": far.tolist()})
+    detections = parse_detections(doc)
+    fast = replace(FAST, seat=SeatConfig(enabled=False), joint=replace(FAST.joint, outer_iterations=2))
+    on = reconstruct(detections, model, fast)
+    off = reconstruct(detections, model, replace(fast, stage2_others=False))
+    soles = model.region_vertex_ids("soles").numpy()
+
+    def lowest(rec, k):
+        rot = world_from_cam(rec.scene.pitch, rec.scene.roll).numpy()
+        return float((rec.bodies[k].vertices[soles] @ rot.T)[:, 1].min() - rec.scene.floor_y)
+
+    assert len(on.bodies) == 2 and [o["index"] for o in on.stage2_log["others"]] == [1]
+    assert on.stage2_log["others"][0]["support"] == "feet"
+    assert -FAST.joint.floor_tolerance_m - 1e-3 <= lowest(on, 1) <= FAST.joint.both_feet_high_m + 1e-3
+    assert "others" not in off.stage2_log
+    assert np.array_equal(off.bodies[1].vertices, off.bodies_stage1[1].vertices)
+    assert abs(lowest(off, 1)) > 5e-3  # it had something to do
+    # the first person's Stage II is the same whether or not the second gets one
+    assert np.array_equal(on.bodies[0].vertices, off.bodies[0].vertices)
+    # the second person's feet move the floor the initialiser fits
+    alone = reconstruct(detections, model, replace(fast, others_on_floor=False, stage2_others=False))
+    assert abs(alone.scene_init.floor_y - off.scene_init.floor_y) > 1e-3
+
+
 def test_penetration_moves_the_scene_out_of_a_fixed_body(model):
     """The bundled seated body sits a few cm inside its chair after Stage I. With the body held
     still, Stage II's body-scene penetration term must move the objects out of it when
@@ -386,12 +421,12 @@ def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(
     def winner(behind: float):
         return replace(crouching, start_losses={ckey: 100.0, key: 100.0 * (1 + behind)}, others=(sitting,))
 
-    state = _scene_state(detections, winner(0.03), model, FAST)[0]
+    state = _scene_state(detections, winner(0.03), model, FAST, ())[0]
     assert seated_alternative(winner(0.03), model, state, FAST.joint) is sitting
     assert seated_alternative(winner(0.06), model, state, FAST.joint) is None
     assert seated_alternative(winner(0.03), model, state, replace(FAST.joint, sit_switch_ratio=0.0)) is None
     assert seated_alternative(sitting, model, state, FAST.joint) is None  # a sitting winner stays
-    empty = _scene_state(replace(detections, objects=()), winner(0.03), model, FAST)[0]
+    empty = _scene_state(replace(detections, objects=()), winner(0.03), model, FAST, ())[0]
     assert seated_alternative(winner(0.03), model, empty, FAST.joint) is None  # nothing to sit on
 
     joint = replace(FAST.joint, outer_iterations=0, settle=False, clear_iterations=0)
