@@ -226,13 +226,13 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
         up = _floor_normal_cam(c[0], c[1])
         for frame, i, target, sigma in up_priors:
             total = total + _soft_l1((ray_angles(up, frame)[i] - target) / sigma)
-        for point in () if foot is None else foot:
-            # the floor is {x : up . x = floor_y}; the foot's ray meets it at t * foot. A foot at
-            # or over the horizon counts as 20 x too near (log 20 = 30 sigmas): dropping its term
+        if foot is not None:
+            # the floor is {x : up . x = floor_y}; a foot's ray meets it at t * foot. A foot at or
+            # over the horizon counts as 20 x too near (log 20 = 30 sigmas): dropping its term
             # there let the solve escape to a floor above two people's feet (pitch 30 degrees off)
             floor = floor_of(c)
-            t = floor / torch.minimum((up * point).sum(), 0.05 * floor)
-            total = total + _soft_l1(torch.log(t.clamp(min=1e-3)) / config.foot_sigma)
+            t = floor / torch.minimum((foot * up).sum(dim=1), 0.05 * floor)
+            total = total + _soft_l1(torch.log(t.clamp(min=1e-3)) / config.foot_sigma).sum()
         return total
 
     leaves = [x, z, log_size] + ([cam] if optimise_camera else [])

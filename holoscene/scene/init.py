@@ -468,20 +468,20 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
     start = default_up if measured_tilt is not None or body_up is None or len(boxes_2d) else body_up
     pitch, roll = pitch_roll_from_up(start)
     floor_y = -1.5
+    soles_up = body_up if body_up is not None else default_up  # the feet's lowest points along it
+    all_soles = ([] if sole_points_cam is None else [sole_points_cam]) + list(other_sole_points_cam)
     for _ in range(max(1, config.rounds)):
         centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config, outline)
         rot = world_from_cam(pitch, roll).numpy()
         pts = [(centre - np.array([0.0, 1.0, 0.0]) * sizes[:, 1:2] / 2) @ rot]  # object bottoms, camera frame
         weights = [np.ones(len(centre))]
-        for soles in ([] if sole_points_cam is None else [sole_points_cam]) + list(other_sole_points_cam):
-            pts.append(foot_point(soles, body_up if body_up is not None else default_up))
+        for soles in all_soles:
+            pts.append(foot_point(soles, soles_up))
             weights.append(np.array([config.body_support_weight if len(centre) else 1.0]))
         pts_all, w_all = np.concatenate(pts), np.concatenate(weights)
         if len(pts_all) and w_all.sum() > 0:
             pitch, roll, floor_y = fit_floor(pts_all, w_all, priors, config)
-    feet = [foot_point(soles, body_up if body_up is not None else default_up)[0]
-            for soles in ([] if sole_points_cam is None else [sole_points_cam]) + list(other_sole_points_cam)]
-    foot = None if not feet else feet[0] if len(feet) == 1 else np.stack(feet)
+    foot = np.concatenate([foot_point(soles, soles_up) for soles in all_soles]) if all_soles else None
     if config.floor_solve and len(boxes_2d):
         cam_priors = [camera]
         if body_up is not None:
