@@ -37,6 +37,7 @@ import multiprocessing
 import sys
 import time
 import traceback
+from collections import Counter
 from functools import partial
 from pathlib import Path
 
@@ -296,12 +297,8 @@ def print_tables(results: dict[str, list[dict]]) -> None:
 
     print("\nphysics check failures (fitted scenes per class; hard: " + ", ".join(HARD_FAILURES) + ")")
     for name, rows in results.items():
-        counts: dict[str, int] = {}
-        for r in rows:
-            for c in sorted(set(r.get("failures", []))):
-                counts[c] = counts.get(c, 0) + 1
-        print(f"  {name}: " + ("; ".join(f"{c} {n}" for c, n in sorted(counts.items(), key=lambda kv: -kv[1]))
-                               or "none recorded"))
+        counts = Counter(c for r in rows for c in set(r.get("failures", [])))
+        print(f"  {name}: " + ("; ".join(f"{c} {n}" for c, n in counts.most_common()) or "none recorded"))
     print("\nfurniture per category: ground truth / predictions / matched -> recall %, precision %")
     cats = sorted({c for rows in results.values() for c in per_category(rows)})
     print(f"{'row':20s}" + "".join(f"{c:>26s}" for c in cats))

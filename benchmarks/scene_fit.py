@@ -143,8 +143,9 @@ def physics_scene(snap, body_vertices_cam, templates, body_faces,
                                       template=t.name)
               for k, t in enumerate(templates)]
     bodies = ([] if body_vertices_cam is None else [body_vertices_cam]) + list(other_bodies_cam)
+    rot = world_from_cam(snap.pitch, snap.roll).numpy()
     for k, vertices in enumerate(bodies):
-        verts = vertices @ world_from_cam(snap.pitch, snap.roll).numpy().T
+        verts = vertices @ rot.T
         labels, names = body_part_labels(len(verts))
         meshes.append(physics_check.SceneMesh("body" if k == 0 else f"body:{k}", "body", verts, body_faces,
                                               part_labels=labels, part_names=names))

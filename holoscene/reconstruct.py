@@ -219,16 +219,14 @@ def _scene_state(detections: Detections, fit: PersonFit | None, model: BodyModel
     templates = [templates_for(c.name, library)[0] for c in cats]
     boxes = np.array([o.bbox for o in detections.objects], dtype=np.float64).reshape(-1, 4)
     sizes = np.array([c.size_prior for c in cats], dtype=np.float64).reshape(-1, 3)
-    soles = None
-    if fit is not None and model is not None:
-        soles = fit.vertices[model.region_vertex_ids("soles").numpy()]
+    sole_ids = None if model is None else model.region_vertex_ids("soles").numpy()
+    soles = None if fit is None or sole_ids is None else fit.vertices[sole_ids]
     init = initialise_scene(boxes, sizes, detections.intrinsics, None if fit is None else fit.vertices,
                             None if fit is None else fit.keypoints3d, soles, config.init, stack_outlines(templates),
                             None if fit is None or model is None else root_up(model, fit.params),
                             _tilt_prior(detections), _solids(templates, config.stage1.sdf_resolution),
                             None if fit is None or not config.init.body_noise_gain else fit_noise(fit),
-                            () if model is None else tuple(o.vertices[model.region_vertex_ids("soles").numpy()]
-                                                           for o in others))
+                            () if sole_ids is None else tuple(o.vertices[sole_ids] for o in others))
     sources = ["detection"] * len(cats)
     grown = None if fit is None or model is None else _with_inferred_seat(init, fit, model, config.seat,
                                                                           detections.intrinsics)
