@@ -172,12 +172,15 @@ def intersection_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray | None,
                         fb: np.ndarray | None, floor_y: float) -> float | None:
     """Volume (m^3) of the intersection of two closed meshes (manifold3d); with ``vb`` None, of
     mesh a with the half-space below the floor y <= ``floor_y``. None if a mesh is not a
-    manifold."""
+    manifold (an open mesh that the repair could not close: manifold3d 3 raises on it)."""
     import manifold3d
 
     def solid(v: np.ndarray, f: np.ndarray):
-        m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(v, np.float32),
-                                                tri_verts=np.asarray(f, np.uint32)))
+        try:
+            m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(v, np.float32),
+                                                    tri_verts=np.asarray(f, np.uint32)))
+        except manifold3d.ManifoldError:
+            return None
         return m if m.status() == manifold3d.Error.NoError and not m.is_empty() else None
 
     a = solid(va, fa)

@@ -28,6 +28,26 @@ def test_box_sunk_3cm_reports_30mm(config):
     assert any("floor" in r and "30.0 mm" in r for r in report.reasons)
 
 
+def test_an_open_mesh_sunk_into_the_floor_and_a_box_gets_depths_and_no_volume(config):
+    # a crate without its top and one side (four triangles: the repair cannot close a hole of six
+    # edges) 3 cm into the floor and 2 cm into a closed box: manifold3d refuses the open mesh, so
+    # the volumes are None; the depths come from the convex parts as for any mesh (a catalogue
+    # bed of the rendered scenes crashed the check here)
+    crate = box("object:crate", (0.4, 0.3, 0.5), (0.0, 0.15 - 0.03, 0.0))
+    centres = np.asarray(crate.vertices)[np.asarray(crate.faces)].mean(axis=1)
+    gone = np.flatnonzero((centres[:, 1] > 0.49) | (centres[:, 0] < -0.49))  # top and the -x side
+    assert len(gone) == 4
+    crate = SceneMesh(crate.name, "object", crate.vertices, np.delete(np.asarray(crate.faces), gone, axis=0),
+                      crate.transform)
+    other = box("object:other", (0.4, 0.3, 0.5), (0.38, 0.15, 0.0))
+    report = check_scene(Scene((crate, other), 0.0), replace(config, simulate=False))
+    floor = pair(report, "object:crate", "floor")
+    assert floor.max_depth_mm == pytest.approx(30.0, abs=3.0) and floor.intersection_volume_cm3 is None
+    boxes = pair(report, "object:crate", "object:other")
+    assert boxes.max_depth_mm == pytest.approx(20.0, abs=3.0) and boxes.intersection_volume_cm3 is None
+    assert report.plausible is False
+
+
 def test_box_resting_on_floor_touches_without_penetrating(config):
     report = check_scene(Scene((box("object:crate", (0.4, 0.3, 0.5), (0, 0.15, 0)),), 0.0), config)
     p = pair(report, "object:crate", "floor")
