@@ -11,7 +11,11 @@ Rows (each a full reconstruction of every scene, Stage I + II, as ``holoscene re
   what a user's photo gets;
 - ``gt``: ``detections_gt.json``: the true visible boxes, the true keypoints and the true
   intrinsics (the geometry alone);
-- ``gt_default_camera``: the same without the intrinsics (the default focal, as a photo gets).
+- ``gt_default_camera``: the same without the intrinsics (the default focal, as a photo gets);
+- ``truth``: no reconstruction: the ground truth itself through the physics check (the true
+  bodies from their parameters, the true furniture meshes of the catalogue under their true
+  boxes): a reconstruction can pass the check only where the truth does (the check's columns
+  and failure classes; the detection columns count the truth as found).
 
 Columns: people (ground truth at least 10 % visible), person recall (%) and false people per
 image, 2D IoU >= 0.5 of *keypoint boxes* (the box of a person's keypoints inside the image,
@@ -54,7 +58,7 @@ from holoscene.io import Detections, parse_detections
 from holoscene.metrics import angle_error_deg, iou_2d, iou_3d, p_pje_mm, pje_mm
 from holoscene.scene.categories import resolve_category
 
-ROWS = ("photo", "gt", "gt_default_camera")
+ROWS = ("photo", "gt", "gt_default_camera", "truth")
 MIN_VISIBLE, MIN_VISIBLE_PX = 0.1, 200  # as render_scenes.countable
 #: keypoints of the person boxes used for matching (MediaPipe has no small toes)
 BOX_KEYPOINTS = np.array([i for n, i in INDEX.items() if "small_toe" not in n])
@@ -146,6 +150,9 @@ def run_scene(folder: Path, rows: tuple[str, ...], threads: int, check: bool) ->
     gt = json.loads((folder / "gt.json").read_text())
     out = {}
     for row in rows:
+        if row == "truth":
+            out[row] = truth_row(folder, gt, model, check)
+            continue
         dets, detect_s = row_detections(folder, row)
         rec_row = {"scene": folder.name, "detect": detect_s, **score_detections(dets, gt)}
         if dets is not None:
@@ -159,6 +166,48 @@ def run_scene(folder: Path, rows: tuple[str, ...], threads: int, check: bool) ->
                 rec_row.update(reconstruction_errors(rec, gt, rec_row, model, check))
         out[row] = rec_row
     return out
+
+
+def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
+    """The ``truth`` row of one scene: the physics check on its ground truth (true bodies, the
+    rendered furniture meshes under their true boxes; needs the catalogues the renderer read)."""
+    from render_scenes import Placed, load_catalogue, model_mesh
+    from scene_fit import check_metrics
+
+    import physics_check
+    from holoscene.body.model import BodyParams
+    from holoscene.camera import world_from_cam
+    from holoscene.outputs import body_part_labels
+
+    scores = score_detections(None, gt)
+    row = {"scene": folder.name, "detect": 0.0, **scores, "pred_people": len(scores["true_people"]),
+           "person_match": {j: j for j in range(len(scores["true_people"]))},
+           "object_match": {j: j for j in range(len(scores["true_objects"]))},
+           "pred_categories": [o["category"] for o in scores["true_objects"]]}
+    if not check:
+        return row
+    catalogue = {m.key: m for m in load_catalogue()}
+    rot = world_from_cam(gt["camera"]["pitch"], gt["camera"]["roll"]).numpy()
+    meshes = []
+    for k, o in enumerate(gt["objects"]):
+        piece = Placed(catalogue[o["model"]["key"]], np.array(o["center_world"]), np.array(o["size"]), float(o["yaw"]))
+        unit, _ = model_mesh(piece.model)
+        meshes.append(physics_check.SceneMesh(f"object:{k}_{piece.model.category}", "object",
+                                              np.asarray(unit.vertices), np.asarray(unit.faces),
+                                              piece.local_to_world(), template=piece.model.key))
+    for k, person in enumerate(gt["people"]):
+        params = BodyParams(*(torch.tensor(person["params"][n], dtype=torch.float32)
+                              for n in ("global_orient", "transl", "body_pose", "shape")))
+        with torch.no_grad():
+            verts = model(params).vertices[0].double().numpy() @ rot.T
+        labels, names = body_part_labels(len(verts))
+        meshes.append(physics_check.SceneMesh("body" if k == 0 else f"body:{k}", "body", verts,
+                                              model.faces.numpy(), part_labels=labels, part_names=names))
+    t = time.perf_counter()
+    result = check_metrics(physics_check.Scene(tuple(meshes), float(gt["floor_y"])), physics_check.CheckConfig())
+    row.update(check_pass=result["check_pass"], hard_free=result["hard_free"], failures=result["failures"],
+               t_check=time.perf_counter() - t)
+    return row
 
 
 def reconstruction_errors(rec, gt: dict, scores: dict, model, check: bool) -> dict:
@@ -226,8 +275,8 @@ def summarise(rows: list[dict]) -> dict:
         "height_cm": _mean([r["height_cm"] for r in fitted]),
         "iou3d": 100 * _mean([v for r in fitted for v in r["iou3d"]]),
         "pje_mm": _mean([v for r in fitted for v in r["pje"]]), "ppje_mm": _mean([v for r in fitted for v in r["ppje"]]),
-        "check_pass": _mean([r["check_pass"] for r in fitted if "check_pass" in r]),
-        "hard_free": _mean([r["hard_free"] for r in fitted if "hard_free" in r]),
+        "check_pass": _mean([r["check_pass"] for r in rows if "check_pass" in r]),  # fitted ones (and the truth)
+        "hard_free": _mean([r["hard_free"] for r in rows if "hard_free" in r]),
         "check_refused": sum("check_error" in r for r in fitted),
     }
 

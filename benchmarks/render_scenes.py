@@ -5,7 +5,10 @@
 Per seed this builds a scene in Python (a room with its size, wall and floor materials, a window
 and a door; furniture from Debian's ``sweethome3d-furniture`` catalogues scaled to their
 catalogue sizes, standing on the floor without overlap; 0-2 posed Anny people with the poses and
-interactions of :mod:`holoscene.synth`; a phone- or tripod-like camera), writes it as
+interactions of :mod:`holoscene.synth`, a standing or crouching one stood on both soles over its
+centre of mass (:func:`holoscene.synth.balance.balance_on_floor`; scenes rendered before
+2026-12-25, such as ``tests/data/rendered``, dropped the drawn pose onto the floor by its lowest
+vertex and are mostly off balance); a phone- or tripod-like camera), writes it as
 ``DIR/<id>/scene.json`` with the meshes beside it, renders it with Blender's Cycles on the CPU
 (``benchmarks/blender_scene.py``) and writes:
 
@@ -494,6 +497,7 @@ def place_person(model, rng: np.random.Generator, interaction: str, anchor: int,
                  others: list[Person], room: Room, camera: dict) -> Person | None:
     """One person interacting with ``pieces[anchor]``, inside the room, clear of the other
     pieces and people; None when that fails."""
+    from holoscene.synth.balance import balance_on_floor
     from holoscene.synth.body import sample_shape
     from holoscene.synth.scene import _place_standing, _Poser
 
@@ -510,6 +514,10 @@ def place_person(model, rng: np.random.Generator, interaction: str, anchor: int,
         return None
     pose, yaw, shift = placed
     params = poser.params(pose, yaw, shift)
+    if interaction in ("stand", "crouch"):  # a drawn pose dropped onto the floor by its lowest vertex
+        params = balance_on_floor(model, params, poser.rwc, room.floor_y)
+        if params is None:
+            return None
     with torch.no_grad():
         out = model(params)
     verts = out.vertices[0].double().numpy() @ poser.rwc.T
