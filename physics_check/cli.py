@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--picture", type=Path, default=None, help="PNG drawing to write")
     parser.add_argument("--max-penetration-mm", type=float, default=None)
     parser.add_argument("--contact-tolerance-mm", type=float, default=None)
-    parser.add_argument("--object-decomposition", choices=["coacd", "hull"], default=None)
+    parser.add_argument("--object-decomposition", choices=["coacd", "hull", "shell_hulls"], default=None)
     parser.add_argument("--body-decomposition", choices=["auto", "part_hulls", "coacd", "hull"],
                         default=None)
     parser.add_argument("--no-sim", action="store_true", help="skip the stability simulations")

@@ -11,7 +11,7 @@ from typing import Any, Literal
 from physics_check.decompose import CoacdConfig
 from physics_check.errors import SceneInputError
 
-ObjectDecomposition = Literal["coacd", "hull"]
+ObjectDecomposition = Literal["coacd", "hull", "shell_hulls"]
 PictureRenderer = Literal["auto", "pillow", "mujoco"]
 OpenMeshDecomposition = Literal["shell_hulls", "coacd"]
 BodyDecomposition = Literal["auto", "part_hulls", "coacd", "hull"]
@@ -38,7 +38,10 @@ class CheckConfig:
     support polygon and drops less than ``max_body_drop_mm`` in ``body_sim_s``.
 
     Decomposition: objects by ``coacd`` (cached on disk under ``cache_dir``, default
-    ``$PHYSICS_CHECK_CACHE_DIR`` or ``~/.cache/holoscene/coacd``) or one convex ``hull``; bodies
+    ``$PHYSICS_CHECK_CACHE_DIR`` or ``~/.cache/holoscene/coacd``), one convex ``hull``, or
+    ``shell_hulls`` (the surface as a shell, below: milliseconds where coacd takes minutes on a
+    detailed mesh of 10 000+ faces, e.g. a catalogue sofa; a part deeper than the shell inside an
+    object is not seen as deeper); bodies
     by ``part_hulls`` (one hull per labelled part), ``coacd`` or ``hull``; ``auto`` takes
     ``part_hulls`` when the body mesh has part labels and ``coacd`` otherwise. Meshes above
     ``max_faces`` faces, scenes above ``max_total_faces`` or ``max_meshes`` are refused. A mesh that stays open after repair (merging vertices,

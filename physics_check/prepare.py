@@ -84,7 +84,8 @@ def decompose_mesh(mesh: SceneMesh, config: CheckConfig, cache_dir: Path | None,
     is not ``watertight`` goes to ``shell_hulls`` instead (see :class:`CheckConfig`).
     """
     method = config.object_decomposition if mesh.role == "object" else body_method(mesh, config)
-    if method == "coacd" and not watertight and config.open_mesh_decomposition == "shell_hulls":
+    if method == "shell_hulls" or (method == "coacd" and not watertight
+                                   and config.open_mesh_decomposition == "shell_hulls"):
         return shell_hulls(mesh.world_vertices(), mesh.faces, config.shell_parts,
                            1e-3 * config.shell_thickness_mm, config.coacd.min_part_volume_m3)
     if method == "hull":

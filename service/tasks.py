@@ -115,7 +115,7 @@ _CLIENT_CONFIG_FIELDS = (
     "max_body_drop_mm", "body_max_tilt_deg", "timestep", "friction", "simulate",
     "intersection_volumes", "object_decomposition", "body_decomposition",
 )
-_CHOICES = {"object_decomposition": ("coacd", "hull"),
+_CHOICES = {"object_decomposition": ("coacd", "hull", "shell_hulls"),
             "body_decomposition": ("auto", "part_hulls", "coacd", "hull")}
 _MAX_SIM_S = 10.0
 

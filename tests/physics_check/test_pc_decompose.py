@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import trimesh
-from pc_helpers import UNIT_BOX, replace
+from pc_helpers import UNIT_BOX, box_transform, replace
 
 from physics_check import CheckConfig, Scene, SceneMesh, check_scene
 from physics_check.body_parts import ANNY_PART_ANCHORS, BODY_PARTS, bone_parts
@@ -111,6 +111,25 @@ def test_anny_labels_cover_the_16_parts(anny_lowres):
     assert names[labels[np.argmax(v[:, 1])]] == "head"
     # Left is +x in Anny's frame.
     assert v[np.array([names[i] == "hand.L" for i in labels]), 0].mean() > 0.3
+
+
+def test_a_closed_mesh_asked_for_as_a_shell_keeps_its_outer_surface(config):
+    # object_decomposition="shell_hulls": a closed 0.4 x 0.3 x 0.5 box sunk 3 cm into the floor
+    # and 2 cm into a second box; the shell's outer surface is the box's own, so the depths are
+    # the true ones, and its parts hold a 10 mm shell's volume, not the box's
+    sunk = SceneMesh("object:a", "object", UNIT_BOX.vertices, UNIT_BOX.faces,
+                     box_transform((0.4, 0.3, 0.5), (0.0, 0.12, 0.0)))
+    other = SceneMesh("object:b", "object", UNIT_BOX.vertices, UNIT_BOX.faces,
+                      box_transform((0.4, 0.3, 0.5), (0.38, 0.15, 0.0)))
+    shell = replace(config, object_decomposition="shell_hulls", simulate=False, shell_parts=24)
+    report = check_scene(Scene((sunk, other), 0.0), shell)
+    assert [m.decomposition for m in report.meshes] == ["shell_hulls", "shell_hulls"]
+    assert all(m.watertight for m in report.meshes)  # closed, decomposed as a shell on request
+    depth = {frozenset((p.a, p.b)): p.max_depth_mm for p in report.pairs}
+    assert depth[frozenset(("object:a", "floor"))] == pytest.approx(30.0, abs=1.0)
+    assert depth[frozenset(("object:a", "object:b"))] == pytest.approx(20.0, abs=1.0)
+    area = 2 * (0.4 * 0.3 + 0.4 * 0.5 + 0.3 * 0.5)
+    assert 0.6 * area * 0.010 < report.meshes[0].parts_volume_m3 < 1.6 * area * 0.010
 
 
 def test_open_bowl_is_decomposed_as_a_shell_quickly(config):
