@@ -168,6 +168,16 @@ def run_scene(folder: Path, rows: tuple[str, ...], threads: int, check: bool) ->
     return out
 
 
+def truth_check_config():
+    """The check's defaults, but every catalogue mesh decomposed as a shell of 128 patches
+    (``object_decomposition="shell_hulls"``): coacd took minutes for one 12 000-face chair and
+    over two for a 25 000-face sofa even at coarse settings; most catalogue meshes are open and
+    go to shells at the defaults anyway."""
+    import physics_check
+
+    return physics_check.CheckConfig(object_decomposition="shell_hulls", shell_parts=128)
+
+
 def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
     """The ``truth`` row of one scene: the physics check on its ground truth (true bodies, the
     rendered furniture meshes under their true boxes; needs the catalogues the renderer read)."""
@@ -204,7 +214,7 @@ def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
         meshes.append(physics_check.SceneMesh("body" if k == 0 else f"body:{k}", "body", verts,
                                               model.faces.numpy(), part_labels=labels, part_names=names))
     t = time.perf_counter()
-    result = check_metrics(physics_check.Scene(tuple(meshes), float(gt["floor_y"])), physics_check.CheckConfig())
+    result = check_metrics(physics_check.Scene(tuple(meshes), float(gt["floor_y"])), truth_check_config())
     row.update(check_pass=result["check_pass"], hard_free=result["hard_free"], failures=result["failures"],
                t_check=time.perf_counter() - t)
     return row
