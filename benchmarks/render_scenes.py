@@ -1044,6 +1044,8 @@ def main() -> int:
     if args.count < 1 or args.samples < 1:
         ap.error("--count and --samples must be at least 1")
     logging.basicConfig(level=logging.WARNING)
+    # a sitter's seat is checked on its catalogue mesh, mostly open: the check's warning says so
+    logging.getLogger("physics_check.prepare").setLevel(logging.ERROR)
     torch.set_num_threads(1)
     from holoscene.body.anny_model import get_anny_body
 
