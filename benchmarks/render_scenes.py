@@ -465,7 +465,8 @@ def _sit(poser, piece: Placed, floor_y: float, rng: np.random.Generator):
     depth_frac = 0.15 if piece.model.category == "chair" else 0.3
     # at most 25 cm in from the front edge: on a 2.2 m bed 0.3 of the depth put the knees 20 cm
     # behind the edge and the shins and feet 29-65 cm deep inside the bed (tuning seeds 1, 9,
-    # 10, 21, by the check on the true meshes)
+    # 10, 21, by the check on the true meshes); a seat where the check finds the sitter inside
+    # or off balance is refused (the scene draws again)
     depth = max(depth_frac * piece.size[2], 0.5 * piece.size[2] - 0.25)
     seat_xz = (piece.centre + rot @ np.array([rng.uniform(-0.15, 0.15) * piece.size[0] * (piece.model.category != "chair"),
                                               0.0, depth]))[[0, 2]]
@@ -477,14 +478,17 @@ def _sit(poser, piece: Placed, floor_y: float, rng: np.random.Generator):
     if low < floor_y:
         shift[1] += floor_y - low
         verts = verts + [0.0, floor_y - low, 0.0]
-    if _sunk_into(verts, poser.model.faces.numpy(), piece) > 0.015:  # the check's limit is 20 mm
+    depth, balanced = _seat_check(verts, poser.model.faces.numpy(), piece, floor_y)
+    if depth > 0.015 or not balanced:  # the check's penetration limit is 20 mm
         return None
     return pose, piece.yaw, shift
 
 
-def _sunk_into(verts: np.ndarray, faces: np.ndarray, piece: Placed) -> float:
-    """How deep (m) the body lies inside the piece by the physics check (its convex parts of the
-    true mesh as a shell, no simulation): a sitter's legs inside a bed."""
+def _seat_check(verts: np.ndarray, faces: np.ndarray, piece: Placed, floor_y: float) -> tuple[float, bool]:
+    """A sitter on its seat by the physics check (the piece's true mesh as a shell of convex
+    parts, the floor, no simulation): how deep (m) the body lies inside the piece (a sitter's
+    legs inside a bed) and whether its centre of mass is over its support (a sitter on a bed's
+    edge with its legs hanging fell 58 mm outside)."""
     import physics_check
     from holoscene.outputs import body_part_labels
 
@@ -493,12 +497,12 @@ def _sunk_into(verts: np.ndarray, faces: np.ndarray, piece: Placed) -> float:
     scene = physics_check.Scene((
         physics_check.SceneMesh("object:seat", "object", np.asarray(unit.vertices), np.asarray(unit.faces),
                                 piece.local_to_world(), template=piece.model.key),
-        physics_check.SceneMesh("body", "body", verts, faces, part_labels=labels, part_names=names)),
-        -1e3)  # the floor far below: only the body and the piece
+        physics_check.SceneMesh("body", "body", verts, faces, part_labels=labels, part_names=names)), floor_y)
     config = physics_check.CheckConfig(simulate=False, intersection_volumes=False,
                                        object_decomposition="shell_hulls", shell_parts=128)
     report = physics_check.check_scene(scene, config)
-    return max((1e-3 * p.max_depth_mm for p in report.pairs if {p.a, p.b} == {"body", "object:seat"}), default=0.0)
+    depth = max((1e-3 * p.max_depth_mm for p in report.pairs if {p.a, p.b} == {"body", "object:seat"}), default=0.0)
+    return depth, report.support[0].com_inside_support_polygon
 
 
 def _beside(poser, piece: Placed, floor_y: float, rng: np.random.Generator, pose_class: str):
