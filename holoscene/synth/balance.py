@@ -3,10 +3,10 @@ of mass over them.
 
 A pose drawn at random (``holoscene.synth.body.sample_pose``: a mode plus joint noise) and dropped
 onto the floor by its lowest vertex usually touches it with one heel or one toe, its centre of
-mass 3-30 cm beside its feet (the rendered scenes' standing and crouching people, checked by
-``physics_check``: 21 of 23 unbalanced). Ground truth that fails the physics check cannot judge a
-reconstruction by it, so the generators pass such bodies through :func:`balance_on_floor`: a
-short optimisation of the pose, the global orientation and the translation that keeps the drawn
+mass 3-30 cm beside its feet (the rendered scenes' standing and crouching people of the tuning
+seeds, checked by ``physics_check``: 15 of 16 unbalanced). Ground truth that fails the physics
+check cannot judge a reconstruction by it, so the rendered scenes' generator passes such bodies
+through :func:`balance_on_floor`: a short optimisation of the pose, the global orientation and the translation that keeps the drawn
 pose as far as it can while it
 
 - puts every sole point of both feet at its height in a flat-standing foot (the sole's own
