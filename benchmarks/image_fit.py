@@ -168,20 +168,11 @@ def run_scene(folder: Path, rows: tuple[str, ...], threads: int, check: bool) ->
     return out
 
 
-def truth_check_config():
-    """The check's defaults, but every catalogue mesh decomposed as a shell of 128 patches
-    (``object_decomposition="shell_hulls"``): coacd took minutes for one 12 000-face chair and
-    over two for a 25 000-face sofa even at coarse settings; most catalogue meshes are open and
-    go to shells at the defaults anyway."""
-    import physics_check
-
-    return physics_check.CheckConfig(object_decomposition="shell_hulls", shell_parts=128)
-
-
 def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
     """The ``truth`` row of one scene: the physics check on its ground truth (true bodies, the
-    rendered furniture meshes under their true boxes; needs the catalogues the renderer read)."""
-    from render_scenes import Placed, load_catalogue, model_mesh
+    rendered furniture meshes under their true boxes, as shells:
+    :func:`render_scenes.catalogue_check_config`; needs the catalogues the renderer read)."""
+    from render_scenes import Placed, catalogue_check_config, check_mesh, load_catalogue
     from scene_fit import check_metrics
 
     import physics_check
@@ -201,10 +192,7 @@ def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
     meshes = []
     for k, o in enumerate(gt["objects"]):
         piece = Placed(catalogue[o["model"]["key"]], np.array(o["center_world"]), np.array(o["size"]), float(o["yaw"]))
-        unit, _ = model_mesh(piece.model)
-        meshes.append(physics_check.SceneMesh(f"object:{k}_{piece.model.category}", "object",
-                                              np.asarray(unit.vertices), np.asarray(unit.faces),
-                                              piece.local_to_world(), template=piece.model.key))
+        meshes.append(check_mesh(piece, f"object:{k}_{piece.model.category}"))
     for k, person in enumerate(gt["people"]):
         params = BodyParams(*(torch.tensor(person["params"][n], dtype=torch.float32)
                               for n in ("global_orient", "transl", "body_pose", "shape")))
@@ -214,7 +202,7 @@ def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
         meshes.append(physics_check.SceneMesh("body" if k == 0 else f"body:{k}", "body", verts,
                                               model.faces.numpy(), part_labels=labels, part_names=names))
     t = time.perf_counter()
-    result = check_metrics(physics_check.Scene(tuple(meshes), float(gt["floor_y"])), truth_check_config())
+    result = check_metrics(physics_check.Scene(tuple(meshes), float(gt["floor_y"])), catalogue_check_config())
     row.update(check_pass=result["check_pass"], hard_free=result["hard_free"], failures=result["failures"],
                t_check=time.perf_counter() - t)
     return row

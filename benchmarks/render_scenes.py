@@ -484,23 +484,39 @@ def _sit(poser, piece: Placed, floor_y: float, rng: np.random.Generator):
     return pose, piece.yaw, shift
 
 
+def catalogue_check_config(simulate: bool = True):
+    """The physics check's defaults, but every catalogue mesh decomposed as a shell of 128
+    patches (``object_decomposition="shell_hulls"``): coacd took minutes for one 12 000-face
+    chair and over two for a 25 000-face sofa even at coarse settings, and most catalogue meshes
+    are open, which the check decomposes as shells anyway."""
+    import physics_check
+
+    return physics_check.CheckConfig(object_decomposition="shell_hulls", shell_parts=128, simulate=simulate,
+                                     intersection_volumes=simulate)
+
+
+def check_mesh(piece: Placed, name: str):
+    """The piece's true mesh for the physics check: the catalogue model's unit mesh under the
+    piece's box (its decomposition cached by the model)."""
+    import physics_check
+
+    unit, _ = model_mesh(piece.model)
+    return physics_check.SceneMesh(name, "object", np.asarray(unit.vertices), np.asarray(unit.faces),
+                                   piece.local_to_world(), template=piece.model.key)
+
+
 def _seat_check(verts: np.ndarray, faces: np.ndarray, piece: Placed, floor_y: float) -> tuple[float, bool]:
-    """A sitter on its seat by the physics check (the piece's true mesh as a shell of convex
-    parts, the floor, no simulation): how deep (m) the body lies inside the piece (a sitter's
-    legs inside a bed) and whether its centre of mass is over its support (a sitter on a bed's
-    edge with its legs hanging fell 58 mm outside)."""
+    """A sitter on its seat by the physics check (the piece's true mesh as shells, the floor, no
+    simulation): how deep (m) the body lies inside the piece (a sitter's legs inside a bed) and
+    whether its centre of mass is over its support (a sitter on a bed's edge with its legs
+    hanging fell 58 mm outside)."""
     import physics_check
     from holoscene.outputs import body_part_labels
 
-    unit, _ = model_mesh(piece.model)
     labels, names = body_part_labels(len(verts))
-    scene = physics_check.Scene((
-        physics_check.SceneMesh("object:seat", "object", np.asarray(unit.vertices), np.asarray(unit.faces),
-                                piece.local_to_world(), template=piece.model.key),
-        physics_check.SceneMesh("body", "body", verts, faces, part_labels=labels, part_names=names)), floor_y)
-    config = physics_check.CheckConfig(simulate=False, intersection_volumes=False,
-                                       object_decomposition="shell_hulls", shell_parts=128)
-    report = physics_check.check_scene(scene, config)
+    scene = physics_check.Scene((check_mesh(piece, "object:seat"), physics_check.SceneMesh(
+        "body", "body", verts, faces, part_labels=labels, part_names=names)), floor_y)
+    report = physics_check.check_scene(scene, catalogue_check_config(simulate=False))
     depth = max((1e-3 * p.max_depth_mm for p in report.pairs if {p.a, p.b} == {"body", "object:seat"}), default=0.0)
     return depth, report.support[0].com_inside_support_polygon
 
