@@ -1,6 +1,6 @@
 """The photo path end to end on rendered scenes with exact ground truth (benchmarks/render_scenes.py).
 
-    python benchmarks/image_fit.py DIR [--jobs 1] [--threads 1] [--rows photo gt gt_default_camera]
+    python benchmarks/image_fit.py DIR [--jobs 1] [--threads 1] [--rows photo gt gt_default_camera truth]
                                    [--no-check] [--limit N] [--scenes ID ...] [--save FILE]
     python benchmarks/image_fit.py --load FILE [FILE ...]     # the tables of saved runs, merged
 
@@ -15,7 +15,8 @@ Rows (each a full reconstruction of every scene, Stage I + II, as ``holoscene re
 - ``truth``: no reconstruction: the ground truth itself through the physics check (the true
   bodies from their parameters, the true furniture meshes of the catalogue under their true
   boxes): a reconstruction can pass the check only where the truth does (the check's columns
-  and failure classes; the detection columns count the truth as found).
+  and failure classes; the detection columns count the truth as found). Not among the default
+  rows: it reads the renderer's furniture catalogues (``bash scripts/setup_benchmarks.sh``).
 
 Columns: people (ground truth at least 10 % visible), person recall (%) and false people per
 image, 2D IoU >= 0.5 of *keypoint boxes* (the box of a person's keypoints inside the image,
@@ -59,6 +60,7 @@ from holoscene.metrics import angle_error_deg, iou_2d, iou_3d, p_pje_mm, pje_mm
 from holoscene.scene.categories import resolve_category
 
 ROWS = ("photo", "gt", "gt_default_camera", "truth")
+DEFAULT_ROWS = ROWS[:3]  # the truth row reads the renderer's catalogues, which a copy of a set may lack
 MIN_VISIBLE, MIN_VISIBLE_PX = 0.1, 200  # as render_scenes.countable
 #: keypoints of the person boxes used for matching (MediaPipe has no small toes)
 BOX_KEYPOINTS = np.array([i for n, i in INDEX.items() if "small_toe" not in n])
@@ -373,7 +375,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dir", type=Path, nargs="?", help="a folder of rendered scenes (<id>/gt.json, image, "
                     "detections_gt.json)")
-    ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=ROWS)
+    ap.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS), choices=ROWS,
+                    help=f"default {' '.join(DEFAULT_ROWS)}; truth needs the furniture catalogues "
+                    "(bash scripts/setup_benchmarks.sh)")
     ap.add_argument("--jobs", type=int, default=1, help="scenes run side by side in worker processes")
     ap.add_argument("--threads", type=int, default=1, help="torch threads per scene")
     ap.add_argument("--no-check", action="store_true", help="skip the physics check")
@@ -394,6 +398,13 @@ def main() -> int:
         return 0
     if args.dir is None:
         ap.error("give DIR (or --load FILE)")
+    if "truth" in args.rows and not args.no_check:
+        from render_scenes import load_catalogue
+
+        try:
+            load_catalogue()
+        except FileNotFoundError as exc:
+            ap.error(f"--rows truth: {exc}")
     folders = sorted(p.parent for p in args.dir.glob("*/gt.json"))
     if args.scenes:
         folders = [f for f in folders if f.name in set(args.scenes)]
