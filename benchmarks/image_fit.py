@@ -175,12 +175,11 @@ def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
     rendered furniture meshes under their true boxes, as shells:
     :func:`render_scenes.catalogue_check_config`; needs the catalogues the renderer read)."""
     from render_scenes import Placed, catalogue_check_config, check_mesh, load_catalogue
-    from scene_fit import check_metrics
+    from scene_fit import body_check_mesh, check_metrics
 
     import physics_check
     from holoscene.body.model import BodyParams
     from holoscene.camera import world_from_cam
-    from holoscene.outputs import body_part_labels
 
     scores = score_detections(None, gt)
     row = {"scene": folder.name, "detect": 0.0, **scores, "pred_people": len(scores["true_people"]),
@@ -200,9 +199,7 @@ def truth_row(folder: Path, gt: dict, model, check: bool) -> dict:
                               for n in ("global_orient", "transl", "body_pose", "shape")))
         with torch.no_grad():
             verts = model(params).vertices[0].double().numpy() @ rot.T
-        labels, names = body_part_labels(len(verts))
-        meshes.append(physics_check.SceneMesh("body" if k == 0 else f"body:{k}", "body", verts,
-                                              model.faces.numpy(), part_labels=labels, part_names=names))
+        meshes.append(body_check_mesh("body" if k == 0 else f"body:{k}", verts, model.faces.numpy()))
     t = time.perf_counter()
     result = check_metrics(physics_check.Scene(tuple(meshes), float(gt["floor_y"])), catalogue_check_config())
     row.update(check_pass=result["check_pass"], hard_free=result["hard_free"], failures=result["failures"],

@@ -510,12 +510,11 @@ def _seat_check(verts: np.ndarray, faces: np.ndarray, piece: Placed, floor_y: fl
     simulation): how deep (m) the body lies inside the piece (a sitter's legs inside a bed) and
     whether its centre of mass is over its support (a sitter on a bed's edge with its legs
     hanging fell 58 mm outside)."""
-    import physics_check
-    from holoscene.outputs import body_part_labels
+    from scene_fit import body_check_mesh
 
-    labels, names = body_part_labels(len(verts))
-    scene = physics_check.Scene((check_mesh(piece, "object:seat"), physics_check.SceneMesh(
-        "body", "body", verts, faces, part_labels=labels, part_names=names)), floor_y)
+    import physics_check
+
+    scene = physics_check.Scene((check_mesh(piece, "object:seat"), body_check_mesh("body", verts, faces)), floor_y)
     report = physics_check.check_scene(scene, catalogue_check_config(simulate=False))
     depth = max((1e-3 * p.max_depth_mm for p in report.pairs if {p.a, p.b} == {"body", "object:seat"}), default=0.0)
     return depth, report.support[0].com_inside_support_polygon

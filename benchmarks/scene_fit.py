@@ -133,6 +133,13 @@ HARD_FAILURES = ("body-floor penetration", "body-object penetration", "object-ob
 SOFT_FAILURES = ("body unbalanced", "body falls", "simulation warning")
 
 
+def body_check_mesh(name: str, vertices_world: np.ndarray, faces: np.ndarray) -> physics_check.SceneMesh:
+    """A body for the physics check: (V, 3) world-frame vertices with the part labels that its
+    part hulls need."""
+    labels, names = body_part_labels(len(vertices_world))
+    return physics_check.SceneMesh(name, "body", vertices_world, faces, part_labels=labels, part_names=names)
+
+
 def physics_scene(snap, body_vertices_cam, templates, body_faces,
                   other_bodies_cam: tuple[np.ndarray, ...] = ()) -> physics_check.Scene:
     """The physics check's scene of one snapshot, as a reconstruction writes it (objects: unit
@@ -145,10 +152,7 @@ def physics_scene(snap, body_vertices_cam, templates, body_faces,
     bodies = ([] if body_vertices_cam is None else [body_vertices_cam]) + list(other_bodies_cam)
     rot = world_from_cam(snap.pitch, snap.roll).numpy()
     for k, vertices in enumerate(bodies):
-        verts = vertices @ rot.T
-        labels, names = body_part_labels(len(verts))
-        meshes.append(physics_check.SceneMesh("body" if k == 0 else f"body:{k}", "body", verts, body_faces,
-                                              part_labels=labels, part_names=names))
+        meshes.append(body_check_mesh("body" if k == 0 else f"body:{k}", vertices @ rot.T, body_faces))
     return physics_check.Scene(tuple(meshes), float(snap.floor_y))
 
 

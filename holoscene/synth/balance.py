@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.spatial import ConvexHull, QhullError
 
 from holoscene.body.model import BodyModel, BodyParams
+from holoscene.fit_joint import hull_depth
 from holoscene.losses.physics import centre_of_mass, lumped_vertex_volumes
 
 logger = logging.getLogger(__name__)
@@ -79,17 +79,11 @@ def com_margin(vertices_world: np.ndarray, faces: np.ndarray, sole_ids: np.ndarr
         sole_ids: (S,) sole vertex ids. floor_y: the floor's height (m).
     """
     v = torch.as_tensor(vertices_world, dtype=torch.float64)
-    com = centre_of_mass(v, lumped_vertex_volumes(v, torch.as_tensor(faces, dtype=torch.long))).numpy()
-    soles = vertices_world[sole_ids]
+    com = centre_of_mass(v, lumped_vertex_volumes(v, torch.as_tensor(faces, dtype=torch.long)))
+    soles = v[torch.as_tensor(sole_ids, dtype=torch.long)]
     points = soles[soles[:, 1] <= floor_y + band_m][:, [0, 2]]
-    if len(points) < 3:
-        return float("-inf")
-    try:
-        hull = ConvexHull(points)
-    except QhullError:
-        return float("-inf")
-    # each facet: normal . x + offset <= 0 inside; the margin is the smallest distance to a facet
-    return float(-(hull.equations[:, :2] @ com[[0, 2]] + hull.equations[:, 2]).max())
+    depth = hull_depth(points, com[None, [0, 2]]) if len(points) >= 3 else None
+    return float("-inf") if depth is None else float(depth[0])
 
 
 def balance_on_floor(model: BodyModel, params: BodyParams, rot_world_from_cam: np.ndarray, floor_y: float,
