@@ -136,3 +136,14 @@ def test_degenerate_floor_is_refused_with_the_field(client):
     scene = pc.Scene((pc.SceneMesh("body", "body", sphere.vertices, sphere.faces),), None)
     r = client.post(URL, files={"scene": ("s.glb", pc.scene_to_glb(scene))})
     assert_error(r, 422, "invalid_scene", "floor_y")
+
+
+def test_objects_as_shells_are_accepted_and_echoed(client):
+    # object_decomposition="shell_hulls" (any object as a shell: fast on detailed meshes)
+    shells = json.dumps({"object_decomposition": "shell_hulls", "body_decomposition": "hull"})
+    r = client.post(URL, files={"scene": ("s.glb", scene_glb(0.0))}, data={"config": shells})
+    assert r.status_code == 200, r.text
+    report = r.json()
+    assert report["config"]["object_decomposition"] == "shell_hulls"
+    assert [m["decomposition"] for m in report["meshes"] if m["name"] == "object:box"] == ["shell_hulls"]
+    assert report["max_penetration_mm"] < 0.5  # resting: the shell's outer surface is the box's
