@@ -50,6 +50,9 @@ class FloorSolveConfig:
     iterations: int = 80          #: L-BFGS iterations
     min_height_m: float = 0.3     #: camera height bounds (metres above the floor)
     max_height_m: float = 4.0
+    #: Cauchy scale, in spreads, of a :attr:`CameraPrior.heavy_tailed` prior: quadratic within
+    #: it, logarithmic beyond
+    heavy_tail_sigmas: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,10 @@ class CameraPrior:
     pitch_sigma: float | None
     roll_sigma: float | None
     ray: tuple[float, float, float] | None = None
+    #: the prior can be grossly wrong (a body fitted in a wrong pose, its torso leaning 30
+    #: degrees): a Cauchy loss of scale ``FloorSolveConfig.heavy_tail_sigmas`` instead of soft
+    #: L1, so that its pull fades once the boxes disagree with it by several spreads
+    heavy_tailed: bool = False
 
 
 def ray_frame(up_cam: torch.Tensor, ray_cam: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
@@ -111,6 +118,8 @@ class FloorSolution:
     #: Laplace approximation at the solution, every box marginalised out; radians, log metres),
     #: or None (camera fixed, or the Hessian not positive definite there)
     camera_cov: np.ndarray | None = None
+    #: the objective at the solution (every row's cost and the camera terms; noise units squared)
+    objective: float = float("nan")
 
 
 def camera_covariance(objective: Callable[[torch.Tensor], torch.Tensor], solution: torch.Tensor,
@@ -184,17 +193,23 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
     cam = torch.tensor([pitch, roll, np.log(max(-floor_y, config.min_height_m))], dtype=f64,
                        requires_grad=optimise_camera)
     angle_priors, up_priors = [], []
+    tail = config.heavy_tail_sigmas
+
+    def prior_loss(r: torch.Tensor, heavy: bool) -> torch.Tensor:
+        return _cauchy(r, tail) if heavy else _soft_l1(r)
+
     for pr in camera_priors:
         frame = None
         if pr.ray is not None:
             up = _floor_normal_cam(torch.tensor(pr.pitch, dtype=f64), torch.tensor(pr.roll, dtype=f64))
             frame = ray_frame(up, torch.tensor(pr.ray, dtype=f64))
         if frame is None:
-            angle_priors += [(i, value, sigma) for i, value, sigma in ((0, pr.pitch, pr.pitch_sigma),
-                                                                       (1, pr.roll, pr.roll_sigma)) if sigma]
+            angle_priors += [(i, value, sigma, pr.heavy_tailed)
+                             for i, value, sigma in ((0, pr.pitch, pr.pitch_sigma), (1, pr.roll, pr.roll_sigma))
+                             if sigma]
         else:
             target = ray_angles(up, frame)
-            up_priors += [(frame, i, float(target[i]), sigma)
+            up_priors += [(frame, i, float(target[i]), sigma, pr.heavy_tailed)
                           for i, sigma in ((0, pr.roll_sigma), (1, pr.pitch_sigma)) if sigma]
     foot = None if foot_point_cam is None else torch.tensor(np.asarray(foot_point_cam, dtype=np.float64).reshape(-1, 3))
     lo, hi = np.log(config.min_height_m), np.log(config.max_height_m)
@@ -221,11 +236,11 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
         total = torch.zeros((), dtype=f64)
         if not optimise_camera:
             return total
-        for i, value, sigma in angle_priors:
-            total = total + _soft_l1((c[i] - value) / sigma)
+        for i, value, sigma, heavy in angle_priors:
+            total = total + prior_loss((c[i] - value) / sigma, heavy)
         up = _floor_normal_cam(c[0], c[1])
-        for frame, i, target, sigma in up_priors:
-            total = total + _soft_l1((ray_angles(up, frame)[i] - target) / sigma)
+        for frame, i, target, sigma, heavy in up_priors:
+            total = total + prior_loss((ray_angles(up, frame)[i] - target) / sigma, heavy)
         if foot is not None:
             # the floor is {x : up . x = floor_y}; a foot's ray meets it at t * foot. A foot at or
             # over the horizon counts as 20 x too near (log 20 = 30 sigmas): dropping its term
@@ -257,5 +272,6 @@ def solve_on_floor(boxes_2d: np.ndarray, prior_size: np.ndarray, yaw: np.ndarray
         cov = camera_covariance(total, flat, slice(5 * n, 5 * n + 3))
     with torch.no_grad():
         cost = row_costs(cam)
+        objective = float(cost.sum() + camera_cost(cam))
         return FloorSolution(centres(cam).numpy().copy(), log_size.exp().numpy().copy(), cost.numpy().copy(),
-                             float(cam[0]), float(cam[1]), float(floor_of(cam)), cov)
+                             float(cam[0]), float(cam[1]), float(floor_of(cam)), cov, objective)

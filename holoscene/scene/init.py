@@ -86,6 +86,8 @@ class SceneInitConfig:
     #: 2.47 deg, pitch 4.11 / 4.05 / 3.46 / 3.34 / 3.57 deg (with ``body_prior_along_ray``;
     #: docs/experiments.md). Off by default for the same reason as ``body_prior_along_ray``
     body_noise_gain: float = 0.0
+    #: the body's priors on the camera are heavy tailed (:attr:`CameraPrior.heavy_tailed`)
+    body_prior_heavy_tailed: bool = True
     yaw_prior_cost: float = 0.5       #: floor solve: cost per radian of |yaw| (ties: face the camera)
     room_height_m: float = 2.6
     layout_margin_m: float = 0.3
@@ -490,19 +492,20 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             if config.body_prior_along_ray:
                 ray = tuple(float(v) for v in np.asarray(body_keypoints_cam, dtype=np.float64).mean(axis=0))
             widen = config.body_noise_gain * (body_noise or 0.0)
+            heavy = config.body_prior_heavy_tailed
 
             def spread(sigma: float) -> float:
                 return math.hypot(sigma, widen)
 
             if is_standing(body_keypoints_cam, config.standing_straightness):
                 cam_priors.append(CameraPrior(bp, br, spread(config.standing_pitch_sigma),
-                                              spread(config.body_roll_sigma), ray))
+                                              spread(config.body_roll_sigma), ray, heavy))
             else:
-                cam_priors.append(CameraPrior(bp, br, None, spread(config.body_roll_sigma), ray))
+                cam_priors.append(CameraPrior(bp, br, None, spread(config.body_roll_sigma), ray, heavy))
                 if body_root_up_cam is not None:
                     # the root frame's own up: its pitch (its roll unused without a ray)
                     rp, rr = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
-                    cam_priors.append(CameraPrior(rp, rr, spread(config.seated_pitch_sigma), None, ray))
+                    cam_priors.append(CameraPrior(rp, rr, spread(config.seated_pitch_sigma), None, ray, heavy))
         centre, sizes, yaw, pitch, roll, floor_y, camera_cov = _boxes_on_floor(
             boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config,
             solids)

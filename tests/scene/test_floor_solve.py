@@ -187,3 +187,30 @@ def test_a_body_leaning_along_its_own_ray_off_the_axis_does_not_roll_the_camera(
     angles = _camera_only([default, CameraPrior(bp, br, 0.10, 0.02)])
     along = _camera_only([default, CameraPrior(bp, br, 0.10, 0.02, ray=tuple(ray_cam))])
     assert abs(along.roll - ROLL) < 0.5 * abs(angles.roll - ROLL)
+
+
+def _solve_with_body_prior(body: CameraPrior | None):
+    _, boxes = _boxes()
+    priors = [CameraPrior(0.15, 0.0, 0.15, 0.05)] + ([] if body is None else [body])
+    return solve_on_floor(boxes, SIZES, YAWS, XZ, SIZES, PITCH, ROLL, FLOOR, INTR, True, priors, None,
+                          FloorSolveConfig())
+
+
+def test_a_heavy_tailed_body_prior_far_from_the_boxes_lets_the_boxes_set_the_camera():
+    """A body fitted leaning 20 degrees sideways (its roll prior 17 spreads off): with soft L1 it
+    rolls the camera by almost all of that against four boxes and sinks the floor 39 cm; heavy
+    tailed (Cauchy) its pull fades and the camera stays within half a degree of what the boxes
+    and the default prior give without it. Where the prior agrees with the boxes both losses
+    give the same camera."""
+    boxes_only = _solve_with_body_prior(None)
+    far = (PITCH, ROLL + math.radians(20.0), 0.10, 0.02)  # pitch, roll and their spreads
+    soft = _solve_with_body_prior(CameraPrior(*far))
+    heavy = _solve_with_body_prior(CameraPrior(*far, heavy_tailed=True))
+    assert abs(soft.roll - ROLL) > math.radians(15.0) and abs(soft.floor_y - FLOOR) > 0.3
+    assert abs(heavy.roll - boxes_only.roll) < math.radians(0.6)
+    assert abs(heavy.floor_y - FLOOR) < 0.02
+    near = (PITCH + 0.01, ROLL + 0.01, 0.10, 0.02)
+    a = _solve_with_body_prior(CameraPrior(*near))
+    b = _solve_with_body_prior(CameraPrior(*near, heavy_tailed=True))
+    assert abs(a.roll - b.roll) < math.radians(0.1) and abs(a.pitch - b.pitch) < math.radians(0.1)
+    assert abs(b.roll - boxes_only.roll) > math.radians(0.3)  # the prior acted

@@ -185,7 +185,8 @@ def test_unknown_category_becomes_a_generic_box(model, caplog):
 
 def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     """With no Stage II rounds the body is only rescaled: its soles meet the floor, its image
-    stays; switched off, it is the Stage I body."""
+    stays; switched off, it is the Stage I body. (One rescale pass: the body's height shape
+    changes with the factor, which leaves the soles a few mm off after a 15 % rescale.)"""
     from holoscene.camera import world_from_cam
     from holoscene.fit_body import fit_people
 
@@ -193,19 +194,18 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     # fitted in a standing pose, so that the floor carries it (a sitting one goes onto its chair)
     body_fit = fit_people(detections, model, replace(FAST.body, modes=("standing",)))
     soles = model.region_vertex_ids("soles").numpy()
-    out, low_off = {}, None
+    out, low_off, gaps = {}, None, {}
     for on in (True, False):
         joint = replace(FAST.joint, outer_iterations=0, body_on_floor=on, settle=False)
         out[on] = reconstruct(detections, model, replace(FAST, joint=joint), body_result=body_fit)
     for on, r in out.items():
         rot = world_from_cam(r.scene.pitch, r.scene.roll).numpy()
         low = np.sort((r.bodies[0].vertices[soles] @ rot.T)[:, 1])[:20].mean()
-        gap = abs(low - r.scene.floor_y)
-        if on:
-            assert gap < 0.005
-        else:
+        gap = gaps[on] = abs(low - r.scene.floor_y)
+        if not on:
             low_off = low
             assert gap > 0.01 and np.allclose(r.bodies[0].vertices, r.bodies_stage1[0].vertices)
+    assert gaps[True] < 0.01 and gaps[True] < 0.1 * gaps[False]
     on = out[True]
     uv = lambda kp: kp[:, :2] / kp[:, 2:] * on.intrinsics.fx
     assert np.abs(uv(on.bodies[0].keypoints) - uv(on.bodies_stage1[0].keypoints)).mean() < 1.5
@@ -232,8 +232,12 @@ def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
     seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
     runs = {"off": {"body_on_floor": False}, "floor": {"rescale_onto_seat": False}, "seat": {}}
     # the rescale alone: no rounds, no settle, and no last step sliding the chair out of the
-    # shins (it moves the seat too)
-    out = {k: reconstruct(detections, model, replace(FAST, joint=replace(
+    # shins (it moves the seat too). The body's camera priors soft L1: the camera they give here
+    # (rolled 8.6 degrees) leaves the Stage I seat a few cm over its chair (the seat's and the
+    # floor's rescale factors differ by 1 %), the case under test; the
+    # heavy-tailed default's camera (rolled 1.7) puts it on the chair already
+    init = replace(FAST.init, body_prior_heavy_tailed=False)
+    out = {k: reconstruct(detections, model, replace(FAST, init=init, joint=replace(
         FAST.joint, outer_iterations=0, settle=False, clear_iterations=0, **kw)), body_result=body_fit)
         for k, kw in runs.items()}
     seat = out["seat"]
