@@ -21,6 +21,7 @@ Frames: world (+y up) as in :mod:`holoscene.camera`; boxes as in :mod:`holoscene
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -86,8 +87,22 @@ class SceneInitConfig:
     #: 2.47 deg, pitch 4.11 / 4.05 / 3.46 / 3.34 / 3.57 deg (with ``body_prior_along_ray``;
     #: docs/experiments.md). Off by default for the same reason as ``body_prior_along_ray``
     body_noise_gain: float = 0.0
-    #: the body's priors on the camera are heavy tailed (:attr:`CameraPrior.heavy_tailed`)
-    body_prior_heavy_tailed: bool = True
+    #: the loss of the body's priors on the camera: "soft_l1", "cauchy" (heavy tailed,
+    #: :attr:`CameraPrior.heavy_tailed`, scale ``floor.heavy_tail_sigmas`` spreads) or "gated"
+    #: (the joint solve run with both; the Cauchy camera taken only where its pitch or roll
+    #: differs from the soft one's by more than ``body_prior_gate_deg``: the body's prior an
+    #: outlier that the boxes disagree with; elsewhere the soft camera, unchanged). The Stage I
+    #: body's up direction is right to a degree or two in most scenes and 10-35 degrees off in a
+    #: few (stratified tuning seeds 0-59: its roll 1.1 deg off at the median, over 5 deg in 11 of
+    #: 60, sitters and 8 px of noise the most), and soft L1 lets those few roll and tilt the camera
+    #: against every box. The initialiser's camera on those seeds, soft / cauchy: height 32.5 /
+    #: 24.1 cm mean, pitch 4.21 / 3.29, roll 2.90 / 1.85 deg (Cauchy scale 2 spreads: 30.5 cm;
+    #: 0.5: 26.7). "cauchy" moves the camera a little everywhere, and the whole fit's physics
+    #: verdicts with it (the scene benchmark's training seeds 0-79 over two draws: passing 81.9 ->
+    #: 81.2 %, free of hard failures 93.8 -> 91.2 %; docs/experiments.md); "gated" leaves the
+    #: scenes whose body agrees with the boxes as they were
+    body_prior_tail: str = "gated"
+    body_prior_gate_deg: float = 1.0
     yaw_prior_cost: float = 0.5       #: floor solve: cost per radian of |yaw| (ties: face the camera)
     room_height_m: float = 2.6
     layout_margin_m: float = 0.3
@@ -348,11 +363,15 @@ def layout_around(points_world: np.ndarray, floor_y: float, config: SceneInitCon
 def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, pitch: float, roll: float,
                     floor_y: float, priors: list[CameraPrior], foot: np.ndarray | None,
                     keypoints_cam: np.ndarray | None, outline: np.ndarray | None, config: SceneInitConfig,
-                    solids: TemplateSolids | None = None) -> tuple:
+                    solids: TemplateSolids | None = None,
+                    outlier_priors: list[CameraPrior] | None = None) -> tuple:
     """Yaws by candidates on the floor (camera fixed), then the joint camera + boxes solve
     (:func:`holoscene.scene.floor_solve.solve_on_floor`), ``floor_rounds`` times. With the
     templates' ``solids`` the yaws are chosen together, so that no two templates overlap
-    (:func:`holoscene.scene.overlap.pick_yaws`); else each object's best on its own.
+    (:func:`holoscene.scene.overlap.pick_yaws`); else each object's best on its own. With
+    ``outlier_priors`` (the priors again, the body's heavy tailed) each joint solve runs with
+    those too, and their camera is taken where its pitch or roll differs from the first one's by
+    more than ``config.body_prior_gate_deg`` (see ``SceneInitConfig.body_prior_tail``).
 
     Returns:
         centre (O, 3), size (O, 3), yaw (O,), pitch, roll, floor_y, and the camera's covariance
@@ -398,8 +417,18 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
                                      size[i:i + 1], pitch, roll, floor_y, intr, False, [], None, config.floor,
                                      None if outline is None else outline[i:i + 1])
                 yaw[i], xz[i], size[i] = seat_yaw, one.centre[0, [0, 2]], one.size[0]
+        last = round_ == rounds - 1  # the camera's covariance: the last round's only
         sol = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, priors, foot,
-                             config.floor, outline, covariance=round_ == rounds - 1)  # the last round's only
+                             config.floor, outline, covariance=last)
+        if outlier_priors is not None:
+            alt = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, outlier_priors,
+                                 foot, config.floor, outline, covariance=last)
+            moved = math.degrees(max(abs(alt.pitch - sol.pitch), abs(alt.roll - sol.roll)))
+            if _finite_solution(alt) and (not _finite_solution(sol) or moved > config.body_prior_gate_deg):
+                logger.debug("scene init: the body's camera prior is an outlier (its heavy-tailed solve moves the "
+                             "camera %.1f deg): pitch %.3f -> %.3f, roll %.3f -> %.3f", moved, sol.pitch, alt.pitch,
+                             sol.roll, alt.roll)
+                sol = alt
         if not _finite_solution(sol):
             # seen on a rendered scene whose bed fills the image's corner: the camera went to 1e38
             logger.warning("scene init: the joint camera and floor solve diverged; the camera keeps its "
@@ -492,7 +521,9 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             if config.body_prior_along_ray:
                 ray = tuple(float(v) for v in np.asarray(body_keypoints_cam, dtype=np.float64).mean(axis=0))
             widen = config.body_noise_gain * (body_noise or 0.0)
-            heavy = config.body_prior_heavy_tailed
+            if config.body_prior_tail not in ("soft_l1", "cauchy", "gated"):
+                raise ValueError(f"body_prior_tail must be soft_l1, cauchy or gated, not {config.body_prior_tail!r}")
+            heavy = config.body_prior_tail == "cauchy"
 
             def spread(sigma: float) -> float:
                 return math.hypot(sigma, widen)
@@ -506,9 +537,12 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                     # the root frame's own up: its pitch (its roll unused without a ray)
                     rp, rr = pitch_roll_from_up(np.asarray(body_root_up_cam, dtype=np.float64))
                     cam_priors.append(CameraPrior(rp, rr, spread(config.seated_pitch_sigma), None, ray, heavy))
+        outlier_priors = None
+        if config.body_prior_tail == "gated" and len(cam_priors) > 1:  # the body's, heavy tailed
+            outlier_priors = cam_priors[:1] + [dataclasses.replace(p, heavy_tailed=True) for p in cam_priors[1:]]
         centre, sizes, yaw, pitch, roll, floor_y, camera_cov = _boxes_on_floor(
             boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config,
-            solids)
+            solids, outlier_priors)
     else:
         camera_cov = None
         centre, yaw = solve_boxes(boxes_2d, sizes, intr, pitch, roll, config, outline)

@@ -701,3 +701,42 @@ def test_seat_along_ray_moves_a_sitter_to_the_nearest_depth_with_its_chair_under
     assert seat_along_ray(seat, "standing", state, config) is None
     far = (target * (1.0 - 2.0 / float(target.norm())) + offsets).float()
     assert reference(far) is None and seat_along_ray(far, "sitting", state, config) is None
+
+
+def _standing_keypoints(lean_deg: float) -> np.ndarray:
+    """(23, 3) camera-frame keypoints of a straight standing body 3.5 m ahead, leaning
+    ``lean_deg`` sideways (about the world z axis), every keypoint on its ankle-to-head line."""
+    from holoscene.camera import world_from_cam
+
+    up = np.array([math.sin(math.radians(lean_deg)), math.cos(math.radians(lean_deg)), 0.0])
+    foot = np.array([0.3, FLOOR, -3.5])
+    heights = np.full(23, 1.6)  # face
+    heights[[5, 6]], heights[[11, 12]], heights[[13, 14]], heights[[15, 16]] = 1.4, 0.9, 0.5, 0.0
+    heights[17:] = 0.0  # feet
+    world = foot + heights[:, None] * up
+    return world @ world_from_cam(PITCH, ROLL).numpy()  # world = cam @ R^T
+
+
+def test_a_body_prior_far_from_the_boxes_is_gated_to_its_heavy_tailed_solve():
+    """A standing body fitted leaning 20 degrees sideways rolls the camera by degrees through its
+    sharp soft-L1 prior; "gated" takes the heavy-tailed solve there (the boxes' roll) and, for a
+    body that agrees with the boxes, returns the soft solve bit for bit."""
+    _, boxes = _scene(SIZES, XZ, YAWS)
+    sizes = np.array(SIZES)
+    base = replace(SceneInitConfig(), default_pitch=PITCH, default_roll=0.0)
+    tails = {t: replace(base, body_prior_tail=t) for t in ("soft_l1", "cauchy", "gated")}
+
+    def camera(kp, cfg):
+        init = initialise_scene(boxes, sizes, INTR, None, kp, None, cfg)
+        return init.pitch, init.roll, init.floor_y
+
+    boxes_only = camera(None, base)
+    far = _standing_keypoints(20.0)
+    soft, heavy, gated = (camera(far, tails[t]) for t in ("soft_l1", "cauchy", "gated"))
+    assert abs(math.degrees(soft[1] - boxes_only[1])) > 5.0
+    assert gated == heavy and abs(math.degrees(gated[1] - boxes_only[1])) < 1.0
+    assert abs(gated[2] - FLOOR) < abs(soft[2] - FLOOR)
+    near = _standing_keypoints(0.3)
+    assert camera(near, tails["gated"]) == camera(near, tails["soft_l1"])
+    with pytest.raises(ValueError, match="body_prior_tail"):
+        camera(near, replace(base, body_prior_tail="huber"))

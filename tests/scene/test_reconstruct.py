@@ -232,11 +232,11 @@ def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
     seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
     runs = {"off": {"body_on_floor": False}, "floor": {"rescale_onto_seat": False}, "seat": {}}
     # the rescale alone: no rounds, no settle, and no last step sliding the chair out of the
-    # shins (it moves the seat too). The body's camera priors soft L1: the camera they give here
+    # shins (it moves the seat too). The body's camera priors soft L1 alone: the camera they give here
     # (rolled 8.6 degrees) leaves the Stage I seat a few cm over its chair (the seat's and the
     # floor's rescale factors differ by 1 %), the case under test; the
-    # heavy-tailed default's camera (rolled 1.7) puts it on the chair already
-    init = replace(FAST.init, body_prior_heavy_tailed=False)
+    # default's camera (the heavy-tailed solve's, rolled 1.7) puts it on the chair already
+    init = replace(FAST.init, body_prior_tail="soft_l1")
     out = {k: reconstruct(detections, model, replace(FAST, init=init, joint=replace(
         FAST.joint, outer_iterations=0, settle=False, clear_iterations=0, **kw)), body_result=body_fit)
         for k, kw in runs.items()}
