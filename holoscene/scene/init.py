@@ -100,9 +100,11 @@ class SceneInitConfig:
     #: 0.5: 26.7). "cauchy" moves the camera a little everywhere, and the whole fit's physics
     #: verdicts with it (the scene benchmark's training seeds 0-79 over two draws: passing 81.9 ->
     #: 81.2 %, free of hard failures 93.8 -> 91.2 %; docs/experiments.md); "gated" leaves the
-    #: scenes whose body agrees with the boxes as they were
+    #: scenes whose body agrees with the boxes as they were (10 of those 80 changed: passing 81.9
+    #: -> 80.6 %, free of hard failures 93.8 -> 95.0 %; stratified tuning camera height 24.0 cm,
+    #: held out 1000-1059 33.0 -> 28.4 cm)
     body_prior_tail: str = "gated"
-    body_prior_gate_deg: float = 1.0
+    body_prior_gate_deg: float = 1.0  #: "gated": the Cauchy camera's pitch or roll this far off (deg)
     yaw_prior_cost: float = 0.5       #: floor solve: cost per radian of |yaw| (ties: face the camera)
     room_height_m: float = 2.6
     layout_margin_m: float = 0.3
