@@ -110,6 +110,10 @@ class SceneInitConfig:
     layout_margin_m: float = 0.3
     standing_straightness: float = 0.9  #: |shoulder-ankle| / path length above which a body stands
 
+    def __post_init__(self) -> None:
+        if self.body_prior_tail not in ("soft_l1", "cauchy", "gated"):
+            raise ValueError(f"body_prior_tail must be soft_l1, cauchy or gated, not {self.body_prior_tail!r}")
+
 
 @dataclass(frozen=True)
 class SceneInit:
@@ -423,14 +427,15 @@ def _boxes_on_floor(boxes_2d: np.ndarray, prior: np.ndarray, intr: Intrinsics, p
         sol = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, priors, foot,
                              config.floor, outline, covariance=last)
         if outlier_priors is not None:
-            alt = solve_on_floor(boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, outlier_priors,
-                                 foot, config.floor, outline, covariance=last)
+            args = (boxes_2d, prior, yaw, xz, size, pitch, roll, floor_y, intr, True, outlier_priors, foot,
+                    config.floor, outline)
+            alt = solve_on_floor(*args)  # the covariance's Hessian only for a solve that is taken (below)
             moved = math.degrees(max(abs(alt.pitch - sol.pitch), abs(alt.roll - sol.roll)))
             if _finite_solution(alt) and (not _finite_solution(sol) or moved > config.body_prior_gate_deg):
                 logger.debug("scene init: the body's camera prior is an outlier (its heavy-tailed solve moves the "
                              "camera %.1f deg): pitch %.3f -> %.3f, roll %.3f -> %.3f", moved, sol.pitch, alt.pitch,
                              sol.roll, alt.roll)
-                sol = alt
+                sol = solve_on_floor(*args, covariance=True) if last else alt  # the same solve, with its covariance
         if not _finite_solution(sol):
             # seen on a rendered scene whose bed fills the image's corner: the camera went to 1e38
             logger.warning("scene init: the joint camera and floor solve diverged; the camera keeps its "
@@ -523,8 +528,6 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
             if config.body_prior_along_ray:
                 ray = tuple(float(v) for v in np.asarray(body_keypoints_cam, dtype=np.float64).mean(axis=0))
             widen = config.body_noise_gain * (body_noise or 0.0)
-            if config.body_prior_tail not in ("soft_l1", "cauchy", "gated"):
-                raise ValueError(f"body_prior_tail must be soft_l1, cauchy or gated, not {config.body_prior_tail!r}")
             heavy = config.body_prior_tail == "cauchy"
 
             def spread(sigma: float) -> float:
