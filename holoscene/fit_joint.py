@@ -175,6 +175,19 @@ class JointFitConfig:
     sit_switch_ratio: float = 0.05
     #: False: a seated body too is rescaled onto the floor alone (the code before 2026-12-17)
     rescale_onto_seat: bool = True
+    #: after the rounds, rescale a seated body onto its seat again (:func:`_rescale_onto_seat`):
+    #: the rounds move the boxes and the floor, not the body's depth, and training seed 118 of the
+    #: scene benchmark ended with its chair 18 cm farther down the ray and the floor 6 cm lower,
+    #: its seat 21 mm off the chair and 196 mm off balance. Training 0-79, two draws: passing
+    #: 78.8 -> 81.2 and 82.5 -> 83.8 %. False: the code before 2026-12-25
+    reseat: bool = True
+    #: the lean's planting of the feet (:func:`_plant_feet`) on a plane free in height, the
+    #: rescale onto the floor after it: on the real floor, ankles left higher than a flat foot
+    #: reaches tipped the feet onto their heels or toes (training seed 33: 65-71 % of each sole in
+    #: the check's 1 cm band, a support polygon a third of the truth's; seed 27: 0.033 m^2, 18 mm
+    #: off balance, planted so 0.052 m^2 and 31 mm inside, PJE 196 -> 140 mm). False: the code
+    #: before 2026-12-25
+    plant_free_floor: bool = True
     support_target_m: float = 0.002
     #: ... and the centre of mass ``balance_margin_m`` inside the support polygon of the points
     #: within ``support_band_m`` of their surface (m^2)
@@ -835,14 +848,17 @@ def _leg_rows(model: BodyModel) -> list[int]:
 
 def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iterations: int = 30,
                 rows: list[int] | None = None, floor_y: float | None = None,
-                hold: tuple[Intrinsics, float] | None = None) -> float:
+                hold: tuple[Intrinsics, float] | None = None, free_floor: bool = False) -> float:
     """Turn the ankles alone (the rest of the body fixed) so that the soles lie flat on the
     floor: L-BFGS on the ankle rotations against the support terms (``sole_flat``,
     ``foot_support``, ``below_floor``) and the ankles' joint limits. Returns the final objective.
 
     ``rows`` other ``body_pose`` rows to turn instead (e.g. :func:`_leg_rows`); ``floor_y`` another
     floor height (world, m); ``hold`` = (intrinsics, weight per px^2): the keypoints' projections
-    kept where they were, so that the turn stays within the image's evidence."""
+    kept where they were, so that the turn stays within the image's evidence. ``free_floor``: the
+    soles lie flat on a plane at a height of their own (an offset from the floor, optimised
+    with the ankles; the rescale onto the floor that follows closes it): ankles higher over the
+    floor than a flat foot allows otherwise tip the feet down onto an edge."""
     rows = _ankle_rows(body.model) if rows is None else rows
     on = body.subset_foot >= 0
     if not rows or not bool(on.any()):
@@ -852,8 +868,10 @@ def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iteratio
     p = body.params.detach()
     ankles = p.body_pose[0, rows].clone().requires_grad_(True)
     lower, upper = body.model.pose_lower[rows], body.model.pose_upper[rows]
-    floor = float(state.floor_y) if floor_y is None else floor_y
-    opt = torch.optim.LBFGS([ankles], lr=1.0, max_iter=iterations, line_search_fn="strong_wolfe")
+    floor0 = float(state.floor_y) if floor_y is None else floor_y
+    offset = torch.zeros((), requires_grad=free_floor)
+    opt = torch.optim.LBFGS([ankles, offset] if free_floor else [ankles], lr=1.0, max_iter=iterations,
+                            line_search_fn="strong_wolfe")
     if hold is not None:
         with torch.no_grad():
             held = project(body.model(p).keypoints[0], hold[0])
@@ -863,7 +881,7 @@ def _plant_feet(body: _Body, state: SceneState, config: JointFitConfig, iteratio
         pose[0, rows] = ankles
         out = body.model(p.with_(body_pose=pose), vertex_ids=ids)
         verts = out.vertices[0] @ body.rot.T
-        h = verts[:, 1] - floor
+        h = verts[:, 1] - (floor0 + offset)
         loss = config.below_floor * LP.below_surface(h, config.floor_tolerance_m)
         loss = loss + config.foot_support * sum(LP.support_gap(h[foot == k], config.support_target_m)
                                                 for k in range(4) if bool((foot == k).any()))
@@ -1304,6 +1322,10 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
     for p in leaves:
         p.requires_grad_(False)
     settle, lean_deg = 1.0, 0.0
+    if (b is not None and config.reseat and b.support == "seat" and seat_object is not None and config.body_on_floor
+            and config.rescale_onto_seat):
+        settle = _rescale_onto_seat(b, state, seat_object, config)
+        logger.debug("stage II: body rescaled by %.3f onto its seat again", settle)
     if b is not None and config.settle and config.settle_iterations and config.optimise_body and _uses_physics(config):
         t = time.perf_counter()
         if config.lean_before_settle and b.support == "feet":
@@ -1328,7 +1350,7 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
                 break
             lean_deg += math.degrees(angle)
             logger.debug("stage II: body leant %.1f deg over its feet, feet planted (objective %.3g)",
-                         math.degrees(angle), _plant_feet(b, state, config))
+                         math.degrees(angle), _plant_feet(b, state, config, free_floor=config.plant_free_floor))
             if finished:
                 settle *= _onto_floor(b, state, config, intr)  # the log's factor: all of them so far
             depth = support_depth(b, state, config.support_band_m)

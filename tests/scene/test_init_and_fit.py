@@ -453,6 +453,46 @@ def test_plant_feet_turns_the_ankles_alone_until_the_soles_lie_flat(anny_body):
     assert torch.equal(body.params.global_orient, params.global_orient)
 
 
+def test_plant_feet_on_a_free_floor_lays_soles_flat_that_a_fixed_floor_too_low_tilts(anny_body):
+    """A body standing 25 mm too high for its floor (the ankles higher than a flat foot allows:
+    training seed 33 of the scene benchmark, whose soles lay 65-71 % in the check's 1 cm band and
+    whose support polygon was a third of the true one): planted on that floor, the feet tip
+    down to reach it and stand on an edge; planted on a floor free to move (``free_floor``, the
+    rescale onto the floor follows) they lie flat, each sole bottom at one height."""
+    from types import SimpleNamespace
+
+    from holoscene.body.model import standing_rest
+    from holoscene.fit_joint import _ankle_rows, _make_body, _plant_feet
+
+    model = anny_body
+    rows = _ankle_rows(model)
+    params = standing_rest(model, torch.zeros(model.num_shape))
+    config = JointFitConfig()
+    up = torch.as_tensor(root_up(model, params), dtype=torch.float32)
+    rot = _rotation_taking(up, torch.tensor([0.0, 1.0, 0.0]))
+    pose = params.body_pose.clone()
+    pose[0, rows[0], 0] += math.radians(12)
+    pose[0, rows[1], 0] -= math.radians(8)
+    start = params.with_(body_pose=pose)
+    ids = _make_body(model, start, None, rot, config)
+    ids = ids.subset[~torch.isnan(ids.subset_bottom)]
+
+    def heights(p):
+        return (model(p, vertex_ids=ids).vertices[0] @ rot.T)[:, 1]
+
+    floor = float(heights(params).min()) - 0.025  # 25 mm under the flat rest soles
+    state = SimpleNamespace(floor_y=torch.tensor(floor))
+    flat = {}
+    for free in (False, True):
+        body = _make_body(model, start, None, rot, config)
+        _plant_feet(body, state, config, free_floor=free)
+        h = heights(body.params)
+        flat[free] = float((h - h.min() <= 0.01).float().mean())
+        assert torch.equal(body.params.global_orient, params.global_orient)  # the ankles alone
+    assert flat[False] < 0.8  # measured 70 %: tipped down onto the floor, on toes or heels
+    assert flat[True] > 0.95  # 98 %
+
+
 def test_level_feet_brings_a_raised_foot_down_to_the_other_with_the_legs_alone(anny_body):
     from holoscene.body.model import standing_rest
     from holoscene.camera import project

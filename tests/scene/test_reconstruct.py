@@ -215,21 +215,33 @@ def test_stage2_first_rescales_the_body_onto_the_floor(model, result):
     assert abs(depth_ratio - 1) > 0.005  # and it moved (the Stage I soles were over 1 cm off)
 
 
+def _seat_gap(r, model) -> float:
+    """The mean distance (m) of a reconstruction's seat region's 20 lowest points (world) to the
+    nearest object's exact mesh (trimesh)."""
+    import trimesh
+
+    from holoscene.camera import world_from_cam
+    from holoscene.synth.scene import placed_mesh
+
+    seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
+    pts = r.bodies[0].vertices[seat_ids] @ world_from_cam(r.scene.pitch, r.scene.roll).numpy().T
+    bottom = pts[np.argsort(pts[:, 1])[:20]]
+    return min(float(np.abs(trimesh.proximity.ProximityQuery(placed_mesh(
+        t.name, r.scene.centre[k], r.scene.size[k], r.scene.yaw[k])).signed_distance(bottom)).mean())
+        for k, t in enumerate(r.templates))
+
+
 def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
     """A sitting body over a chair is rescaled about the camera toward the chair, not onto the
     floor alone: its seat comes nearer the chair than on the floor's factor, its image unchanged,
     its soles no more than 3 cm under the floor (with its feet down the seat and the floor weigh
     alike)."""
-    import trimesh
-
     from holoscene.camera import world_from_cam
     from holoscene.fit_body import fit_people
-    from holoscene.synth.scene import placed_mesh
 
     detections = result[0]
     body_fit = fit_people(detections, model, FAST.body)
     soles = model.region_vertex_ids("soles").numpy()
-    seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
     runs = {"off": {"body_on_floor": False}, "floor": {"rescale_onto_seat": False}, "seat": {}}
     # the rescale alone: no rounds, no settle, and no last step sliding the chair out of the
     # shins (it moves the seat too). The body's camera priors soft L1 alone: the camera they give here
@@ -246,12 +258,8 @@ def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
     def world(r, ids):
         return r.bodies[0].vertices[ids] @ world_from_cam(r.scene.pitch, r.scene.roll).numpy().T
 
-    def seat_gap(r):  # the mean distance of the seat region's 20 lowest points to the nearest object
-        pts = world(r, seat_ids)
-        bottom = pts[np.argsort(pts[:, 1])[:20]]
-        return min(float(np.abs(trimesh.proximity.ProximityQuery(placed_mesh(
-            t.name, r.scene.centre[k], r.scene.size[k], r.scene.yaw[k])).signed_distance(bottom)).mean())
-            for k, t in enumerate(r.templates))
+    def seat_gap(r):
+        return _seat_gap(r, model)
 
     floor_factor, factor = out["floor"].stage2_log["body_rescale"], seat.stage2_log["body_rescale"]
     assert factor > floor_factor * 1.003  # farther than the floor alone: the seat was above its chair
@@ -261,6 +269,46 @@ def test_stage2_first_rescales_a_seated_body_onto_its_chair(result, model):
     assert np.abs(uv(seat.bodies[0].keypoints) - uv(out["off"].bodies[0].keypoints)).mean() < 1.5
     depth_ratio = seat.bodies[0].keypoints[:, 2].mean() / out["off"].bodies[0].keypoints[:, 2].mean()
     assert depth_ratio == pytest.approx(factor, abs=5e-3)
+
+
+def test_a_sitter_whose_chair_drifted_in_the_rounds_is_rescaled_back_onto_it(result, model, monkeypatch):
+    """The rounds move the boxes and leave the body where it was (training seed 118 of the scene
+    benchmark: the chair drifted 18 cm down the ray and the floor 6 cm down, the seat ended 21 mm
+    off the chair and the body 196 mm off balance). Here each round ends with the scene (boxes
+    and floor) scaled 2 % about the camera, its image unchanged: with ``reseat`` the body is rescaled onto the seat again after the rounds
+    (its seat as near the chair as before the rounds, its image unchanged); without it the seat
+    ends twice as far off the chair."""
+    import holoscene.fit_joint as FJ
+    from holoscene.fit_body import fit_people
+
+    detections = result[0]
+    body_fit = fit_people(detections, model, FAST.body)
+    real_step = FJ._scene_step
+
+    def drifting_step(body, state, intr, opt, config, moves_objects):
+        real_step(body, state, intr, opt, config, moves_objects)
+        with torch.no_grad():  # the scene 2 % larger about the camera: its image unchanged
+            state.centre.mul_(1.02)
+            state.log_size.add_(math.log(1.02))
+            state.floor_y.mul_(1.02)
+
+    monkeypatch.setattr(FJ, "_scene_step", drifting_step)
+    out = {}
+    for reseat in (False, True):
+        joint = replace(FAST.joint, outer_iterations=2, optimise_body=False, settle=False, clear_iterations=0,
+                        reseat=reseat)
+        cfg = replace(FAST, joint=joint)
+        out[reseat] = reconstruct(detections, model, cfg, body_result=body_fit)
+    out["start"] = reconstruct(detections, model, replace(cfg, joint=replace(joint, outer_iterations=0)),
+                               body_result=body_fit)
+    gap = {k: _seat_gap(r, model) for k, r in out.items()}
+    assert out[True].stage2_log["support"] == "seat"
+    assert gap[False] > gap["start"] + 0.01  # measured: 1.4 cm at the start, 2.8 after the drift
+    assert gap[True] < gap["start"] + 0.003  # 1.3 cm
+    # farther, after the chair and the floor (the seat's and the floor's factors: its feet are down)
+    assert 1.02 < out[True].stage2_log["settle_rescale"] < 1.02 ** 2 + 0.005
+    uv = lambda r: r.bodies[0].keypoints[:, :2] / r.bodies[0].keypoints[:, 2:] * r.intrinsics.fx
+    assert np.abs(uv(out[True]) - uv(out[False])).mean() < 1.5
 
 
 def test_settle_puts_a_standing_body_on_the_floor_with_its_image_unchanged(model):
