@@ -179,7 +179,8 @@ class JointFitConfig:
     #: the rounds move the boxes and the floor, not the body's depth, and training seed 118 of the
     #: scene benchmark ended with its chair 18 cm farther down the ray and the floor 6 cm lower,
     #: its seat 21 mm off the chair and 196 mm off balance. Training 0-79, two draws: passing
-    #: 78.8 -> 81.2 and 82.5 -> 83.8 %. False: the code before 2026-12-25
+    #: 78.8 -> 81.2 and 82.5 -> 83.8 %. The log's ``settle_rescale`` of a seated body is this
+    #: factor. False: the code before 2026-12-25
     reseat: bool = True
     #: the lean's planting of the feet (:func:`_plant_feet`) on a plane free in height, the
     #: rescale onto the floor after it: on the real floor, ankles left higher than a flat foot

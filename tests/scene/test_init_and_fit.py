@@ -474,8 +474,8 @@ def test_plant_feet_on_a_free_floor_lays_soles_flat_that_a_fixed_floor_too_low_t
     pose[0, rows[0], 0] += math.radians(12)
     pose[0, rows[1], 0] -= math.radians(8)
     start = params.with_(body_pose=pose)
-    ids = _make_body(model, start, None, rot, config)
-    ids = ids.subset[~torch.isnan(ids.subset_bottom)]
+    probe = _make_body(model, start, None, rot, config)
+    ids = probe.subset[~torch.isnan(probe.subset_bottom)]  # the soles' bottoms
 
     def heights(p):
         return (model(p, vertex_ids=ids).vertices[0] @ rot.T)[:, 1]

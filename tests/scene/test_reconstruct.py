@@ -275,9 +275,9 @@ def test_a_sitter_whose_chair_drifted_in_the_rounds_is_rescaled_back_onto_it(res
     """The rounds move the boxes and leave the body where it was (training seed 118 of the scene
     benchmark: the chair drifted 18 cm down the ray and the floor 6 cm down, the seat ended 21 mm
     off the chair and the body 196 mm off balance). Here each round ends with the scene (boxes
-    and floor) scaled 2 % about the camera, its image unchanged: with ``reseat`` the body is rescaled onto the seat again after the rounds
-    (its seat as near the chair as before the rounds, its image unchanged); without it the seat
-    ends twice as far off the chair."""
+    and floor) scaled 2 % about the camera, its image unchanged: with ``reseat`` the body is
+    rescaled onto the seat again after the rounds (its seat as near the chair as before the
+    rounds, its image unchanged); without it the seat ends twice as far off the chair."""
     import holoscene.fit_joint as FJ
     from holoscene.fit_body import fit_people
 
