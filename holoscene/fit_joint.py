@@ -1323,8 +1323,8 @@ def fit_joint(state: SceneState, intr: Intrinsics, body: tuple[BodyModel, Person
     for p in leaves:
         p.requires_grad_(False)
     settle, lean_deg = 1.0, 0.0
-    if (b is not None and config.reseat and b.support == "seat" and seat_object is not None and config.body_on_floor
-            and config.rescale_onto_seat):
+    # seat_object is set only for a seated body (_choose_support), as the first rescale onto it
+    if seat_object is not None and config.reseat and config.body_on_floor and config.rescale_onto_seat:
         settle = _rescale_onto_seat(b, state, seat_object, config)
         logger.debug("stage II: body rescaled by %.3f onto its seat again", settle)
     if b is not None and config.settle and config.settle_iterations and config.optimise_body and _uses_physics(config):

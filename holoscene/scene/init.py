@@ -21,10 +21,9 @@ Frames: world (+y up) as in :mod:`holoscene.camera`; boxes as in :mod:`holoscene
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -544,7 +543,7 @@ def initialise_scene(boxes_2d: np.ndarray, sizes: np.ndarray, intr: Intrinsics,
                     cam_priors.append(CameraPrior(rp, rr, spread(config.seated_pitch_sigma), None, ray, heavy))
         outlier_priors = None
         if config.body_prior_tail == "gated" and len(cam_priors) > 1:  # the body's, heavy tailed
-            outlier_priors = cam_priors[:1] + [dataclasses.replace(p, heavy_tailed=True) for p in cam_priors[1:]]
+            outlier_priors = cam_priors[:1] + [replace(p, heavy_tailed=True) for p in cam_priors[1:]]
         centre, sizes, yaw, pitch, roll, floor_y, camera_cov = _boxes_on_floor(
             boxes_2d, sizes, intr, pitch, roll, floor_y, cam_priors, foot, body_keypoints_cam, outline, config,
             solids, outlier_priors)
