@@ -60,6 +60,7 @@ from holoscene.losses import joint as LJ
 from holoscene.losses import physics as LP
 from holoscene.losses import scene as LS
 from holoscene.scene.boxes import place_points
+from holoscene.scene.categories import CATEGORIES, GENERIC
 from holoscene.scene.parts import distance_to_parts
 from holoscene.scene.sdf import sdf_and_normal_to_boxes, yaw_matrix
 
@@ -173,6 +174,15 @@ class JointFitConfig:
     #: a sitting start whose Stage I loss is within this fraction of a non-sitting winner's is
     #: taken instead when its seat rests on an object (:func:`seated_alternative`); 0: off
     sit_switch_ratio: float = 0.05
+    #: a body sits only on an object whose category carries a sitter (``Category.supports_sitting``:
+    #: a chair, sofa, bed or toilet; the generic box too, which an inferred seat and an unknown
+    #: detector class are), not on a table, desk, cabinet, night stand or bookshelf. False: on any
+    #: object (the code before 2026-12-25)
+    seats_only: bool = True
+    #: a sitting winner that rests on no seat but on another object (a person standing at a table,
+    #: fitted sitting on it) takes its best non-sitting start instead when that start's Stage I
+    #: loss is within this fraction of the winner's (:func:`standing_alternative`); 0: off
+    stand_switch_ratio: float = 0.05
     #: False: a seated body too is rescaled onto the floor alone (the code before 2026-12-17)
     rescale_onto_seat: bool = True
     #: after the rounds, rescale a seated body onto its seat again (:func:`_rescale_onto_seat`):
@@ -460,15 +470,30 @@ def _support(mode: str, seat_distance_m: float, seat_height_m: float, config: Jo
     return support_kind(mode, seat_distance_m, seat_height_m, max_seat_distance_m=config.seat_search_m + 0.15)
 
 
-def seat_under(seat_world: torch.Tensor, state: SceneState, config: JointFitConfig) -> tuple[int | None, float, float]:
+def sittable(state: SceneState) -> torch.Tensor:
+    """(O,) bool: which of the scene's objects can carry a sitter, by their templates' category
+    (``Category.supports_sitting``; the generic box counts: an inferred seat is one)."""
+    flags = []
+    for template in state.templates:
+        category = CATEGORIES.get(template.name.split("/")[0])
+        flags.append(category is None or category.name == GENERIC or category.supports_sitting)
+    return torch.tensor(flags, dtype=torch.bool)
+
+
+def seat_under(seat_world: torch.Tensor, state: SceneState, config: JointFitConfig,
+               among: torch.Tensor | None = None) -> tuple[int | None, float, float]:
     """The object under a body's seat region and how close: (its index or None, the seat
     region's distance to it in metres (inf without one), the region's lowest point over the
     floor in metres). Only an object under the region's centre, its footprint grown by
-    ``seat_search_m``, counts (not the table the person sits at).
+    ``seat_search_m``, counts (not the table the person sits at), and only one of ``among``.
 
     Args:
         seat_world: (P, 3) the seat and thigh-back vertices (world frame, metres).
+        among: (O,) bool, the objects that may count; None: those that can carry a sitter
+            (:func:`sittable`) with ``config.seats_only``, else all.
     """
+    if among is None and config.seats_only and state.num_objects:
+        among = sittable(state)
     seat_object, dist = None, math.inf
     with torch.no_grad():
         if state.num_objects:
@@ -476,6 +501,8 @@ def seat_under(seat_world: torch.Tensor, state: SceneState, config: JointFitConf
             d, _ = sdf_and_normal_to_boxes(seat_world, state.grids, state.half_extent, centre, size, state.yaw)
             local = torch.einsum("oji,oj->oi", yaw_matrix(state.yaw), seat_world.mean(dim=0) - centre)  # (O, 3)
             under = (local[:, [0, 2]].abs() <= size[:, [0, 2]] / 2 + config.seat_search_m).all(dim=1)
+            if among is not None:
+                under = under & among
             if bool(under.any()):
                 nearest = torch.where(under, d.min(dim=1).values, torch.full_like(d[:, 0], math.inf))
                 seat_object = int(nearest.argmin())
@@ -528,6 +555,44 @@ def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, conf
         if _support(other.mode, dist, height, config) == "seat":
             logger.info("the person sits: the %s start (loss %.1f) over the %s one (%.1f), a seat under it",
                         other.mode, loss, fit.mode, best)
+            return other
+    return None
+
+
+def standing_alternative(fit: PersonFit, model: BodyModel, state: SceneState, config: JointFitConfig,
+                         detected: torch.Tensor | None = None) -> PersonFit | None:
+    """A non-sitting start of ``fit`` to take instead of its sitting winner, or None.
+
+    Stratified tuning seed 53 (a person standing with a hand on a table, 8 px of keypoint noise):
+    sitting 8159, standing 8335, and the sitting body rested on the table. When the winner sits,
+    no detected seat carries it (:func:`seat_under` among the detected objects that can carry a
+    sitter) and another detected object would, the best of ``fit.others`` that does not sit,
+    whose Stage I loss is within ``stand_switch_ratio`` of the winner's, is returned; 0 turns
+    the test off.
+
+    Args:
+        detected: (O,) bool, the objects a detector gave (not a seat inferred under the winner);
+            None: all.
+    """
+    if config.stand_switch_ratio <= 0.0 or not config.seats_only or not fit.mode.startswith("sitting") \
+            or not state.num_objects:
+        return None
+    detected = torch.ones(state.num_objects, dtype=torch.bool) if detected is None else detected
+    seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
+    rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
+    seat = torch.as_tensor(fit.vertices[seat_ids.numpy()], dtype=torch.float32) @ rot.T
+    _, dist, height = seat_under(seat, state, config, among=detected & sittable(state))
+    if _support(fit.mode, dist, height, config) == "seat":
+        return None
+    _, dist, height = seat_under(seat, state, config, among=detected)
+    if _support(fit.mode, dist, height, config) != "seat":
+        return None
+    best = fit.start_losses.get(fit.mode + ("+flipped" if fit.flipped else ""), math.nan)
+    for other in fit.others:
+        loss = fit.start_losses.get(other.mode + ("+flipped" if other.flipped else ""), math.inf)
+        if not other.mode.startswith("sitting") and loss <= best * (1.0 + config.stand_switch_ratio):
+            logger.info("the person does not sit: the %s start (loss %.1f) over the %s one (%.1f), which rests "
+                        "on no seat", other.mode, loss, fit.mode, best)
             return other
     return None
 

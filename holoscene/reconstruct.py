@@ -31,7 +31,13 @@ from holoscene.body.keypoints import NAMES as KEYPOINT_NAMES
 from holoscene.body.model import BodyModel, BodyParams, root_up
 from holoscene.camera import Intrinsics, floor_in_camera, world_from_cam
 from holoscene.fit_body import BodyFitConfig, BodyFitResult, PersonFit, fit_people
-from holoscene.fit_joint import BodyTerms, JointFitConfig, fit_joint, seated_alternative
+from holoscene.fit_joint import (
+    BodyTerms,
+    JointFitConfig,
+    fit_joint,
+    seated_alternative,
+    standing_alternative,
+)
 from holoscene.fit_scene import SceneFitConfig, SceneState, fit_scene_stage1
 from holoscene.io import Detections
 from holoscene.losses.scene import projected_boxes
@@ -294,8 +300,13 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
     first = fits[0] if fits else None
     others = tuple(fits[1:]) if config.others_on_floor else ()
     state, categories, templates, sources = _scene_state(detections, first, model, config, others)
-    seated = None if first is None or not config.stage2 else seated_alternative(first, model, state, config.joint)
-    if seated is not None:  # a sitting start with a seat under it: the scene starts again from it
+    seated = None
+    if first is not None and config.stage2:
+        seated = (seated_alternative(first, model, state, config.joint)
+                  or standing_alternative(first, model, state, config.joint,
+                                          torch.tensor([src == "detection" for src in sources])))
+    if seated is not None:  # another start (sitting on a seat, or standing for a sitter on a table): the
+        # scene starts again from it
         first = fits[0] = seated
         state, categories, templates, sources = _scene_state(detections, first, model, config, others)
     scene_init = _snapshot(state)

@@ -492,6 +492,51 @@ def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(
     assert kept.stage2_log["pose_from_scene"] is None and kept.stage2_log["support"] == "feet"
 
 
+def test_a_sitting_winner_on_a_table_gives_way_to_a_near_standing_start(result, model):
+    """The bundled sitter with its chair's detection called a table: a table carries no sitter,
+    so the sitting winner rests on no seat, and a standing start within ``stand_switch_ratio``
+    replaces it (6 % behind, with the test off or with the chair named a chair, it does not);
+    the sitter still rests on the table when any object may be a seat."""
+    from holoscene.camera import world_from_cam
+    from holoscene.fit_body import BodyFitResult, fit_people
+    from holoscene.fit_joint import seat_under, sittable, standing_alternative
+    from holoscene.reconstruct import _scene_state
+
+    detections = result[0]
+    on_table = replace(detections, objects=tuple(replace(o, category="table") if o.category == "chair" else o
+                                                 for o in detections.objects))
+    sitting = fit_people(detections, model, FAST.body).people[0]
+    standing = fit_people(detections, model, replace(FAST.body, modes=("standing",))).people[0]
+    assert sitting.mode == "sitting" and standing.mode == "standing"
+    key = "sitting+flipped" if sitting.flipped else "sitting"
+    skey = "standing+flipped" if standing.flipped else "standing"
+
+    def winner(behind: float):
+        return replace(sitting, start_losses={key: 100.0, skey: 100.0 * (1 + behind)}, others=(standing,))
+
+    state = _scene_state(on_table, winner(0.03), model, FAST, ())[0]
+    assert not bool(sittable(state).any())  # a desk and two tables
+    rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
+    ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
+    seat = torch.as_tensor(sitting.vertices[ids], dtype=torch.float32) @ rot.T
+    assert seat_under(seat, state, FAST.joint)[0] is None
+    any_object = replace(FAST.joint, seats_only=False)
+    table, dist, _ = seat_under(seat, state, any_object)
+    assert on_table.objects[table].category == "table" and dist < 0.25
+    assert standing_alternative(winner(0.03), model, state, FAST.joint) is standing
+    assert standing_alternative(winner(0.06), model, state, FAST.joint) is None
+    assert standing_alternative(winner(0.03), model, state, replace(FAST.joint, stand_switch_ratio=0.0)) is None
+    assert standing_alternative(winner(0.03), model, state, any_object) is None
+    chair = _scene_state(detections, winner(0.03), model, FAST, ())[0]
+    assert standing_alternative(winner(0.03), model, chair, FAST.joint) is None  # its chair carries it
+
+    joint = replace(FAST.joint, outer_iterations=0, settle=False, clear_iterations=0)
+    rec = reconstruct(on_table, model, replace(FAST, joint=joint),
+                      body_result=BodyFitResult((winner(0.03),), FAST.body, 0.0))
+    assert rec.stage2_log["pose_from_scene"] == "standing" and rec.stage2_log["support"] == "feet"
+    np.testing.assert_allclose(rec.bodies_stage1[0].vertices, standing.vertices, atol=1e-5)
+
+
 def test_fit_noise_is_the_rms_keypoint_error_over_the_keypoints_extent():
     from types import SimpleNamespace
 
