@@ -172,8 +172,12 @@ class JointFitConfig:
     #: 0.8 m from their chairs along the ray, on nothing, 110 and 190 mm off balance. False: off
     seat_along_ray: bool = True
     #: a sitting start whose Stage I loss is within this fraction of a non-sitting winner's is
-    #: taken instead when its seat rests on an object (:func:`seated_alternative`); 0: off
-    sit_switch_ratio: float = 0.05
+    #: taken instead when its seat rests on an object (:func:`seated_alternative`); 0: off. 0.05
+    #: before 2026-12-25 evening: stratified tuning seeds 16, 43 and 58 (sitters, 4-8 px of noise)
+    #: were fitted crouching over their chairs with the sitting start 11-13 % behind; 0.15 took
+    #: the stratified tuning seeds 0-59 from 78.3 to 81.7 % passing (sitters 75 -> 85 %) and left
+    #: every scene of the scene benchmark's training seeds 0-79 as it was
+    sit_switch_ratio: float = 0.15
     #: a body sits only on an object whose category carries a sitter (``Category.supports_sitting``:
     #: a chair, sofa, bed or toilet; the generic box too, which an inferred seat and an unknown
     #: detector class are), not on a table, desk, cabinet, night stand or bookshelf. False: on any
@@ -533,6 +537,13 @@ def seat_along_ray(seat_world: torch.Tensor, mode: str, state: SceneState, confi
     return None
 
 
+def _seat_region_world(fit: PersonFit, model: BodyModel, state: SceneState) -> torch.Tensor:
+    """(P, 3) a Stage I fit's seat and thigh-back vertices in the world frame of ``state``'s camera."""
+    ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
+    rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
+    return torch.as_tensor(fit.vertices[ids], dtype=torch.float32) @ rot.T
+
+
 def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, config: JointFitConfig) -> PersonFit | None:
     """A sitting start of ``fit`` to take instead of its winning pose, or None.
 
@@ -544,14 +555,11 @@ def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, conf
     if config.sit_switch_ratio <= 0.0 or fit.mode.startswith("sitting"):
         return None
     best = fit.start_losses.get(fit.mode + ("+flipped" if fit.flipped else ""), math.nan)
-    seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
-    rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
     for other in fit.others:
         loss = fit.start_losses.get(other.mode + ("+flipped" if other.flipped else ""), math.inf)
         if not other.mode.startswith("sitting") or not loss <= best * (1.0 + config.sit_switch_ratio):
             continue
-        seat = torch.as_tensor(other.vertices[seat_ids.numpy()], dtype=torch.float32) @ rot.T
-        _, dist, height = seat_under(seat, state, config)
+        _, dist, height = seat_under(_seat_region_world(other, model, state), state, config)
         if _support(other.mode, dist, height, config) == "seat":
             logger.info("the person sits: the %s start (loss %.1f) over the %s one (%.1f), a seat under it",
                         other.mode, loss, fit.mode, best)
@@ -578,9 +586,7 @@ def standing_alternative(fit: PersonFit, model: BodyModel, state: SceneState, co
             or not state.num_objects:
         return None
     detected = torch.ones(state.num_objects, dtype=torch.bool) if detected is None else detected
-    seat_ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")])
-    rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
-    seat = torch.as_tensor(fit.vertices[seat_ids.numpy()], dtype=torch.float32) @ rot.T
+    seat = _seat_region_world(fit, model, state)
     _, dist, height = seat_under(seat, state, config, among=detected & sittable(state))
     if _support(fit.mode, dist, height, config) == "seat":
         return None

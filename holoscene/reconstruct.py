@@ -300,14 +300,13 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
     first = fits[0] if fits else None
     others = tuple(fits[1:]) if config.others_on_floor else ()
     state, categories, templates, sources = _scene_state(detections, first, model, config, others)
-    seated = None
+    switched = None  # another start: sitting on a seat, or standing for a sitter on a table
     if first is not None and config.stage2:
-        seated = (seated_alternative(first, model, state, config.joint)
-                  or standing_alternative(first, model, state, config.joint,
-                                          torch.tensor([src == "detection" for src in sources])))
-    if seated is not None:  # another start (sitting on a seat, or standing for a sitter on a table): the
-        # scene starts again from it
-        first = fits[0] = seated
+        detected = torch.tensor([src == "detection" for src in sources], dtype=torch.bool)
+        switched = (seated_alternative(first, model, state, config.joint)
+                    or standing_alternative(first, model, state, config.joint, detected))
+    if switched is not None:  # the scene starts again from it
+        first = fits[0] = switched
         state, categories, templates, sources = _scene_state(detections, first, model, config, others)
     scene_init = _snapshot(state)
     timings["scene_init"] = time.perf_counter() - t
@@ -330,7 +329,7 @@ def reconstruct(detections: Detections, model: BodyModel, config: ReconstructCon
             bodies[0] = _body_snapshot(model, params)
         timings.update({f"stage2_{k}": v for k, v in log.items() if k.endswith("seconds")})
         stage2_log = {k: v for k, v in log.items() if not k.endswith("seconds")}
-        stage2_log["pose_from_scene"] = None if seated is None else seated.mode
+        stage2_log["pose_from_scene"] = None if switched is None else switched.mode
         if config.stage2_others and len(fits) > 1:
             stage2_log["others"] = _stage2_others(state, detections, model, fits, bodies, config, report)
     timings["stage2"] = time.perf_counter() - t

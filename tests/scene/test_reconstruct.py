@@ -458,7 +458,7 @@ def test_a_sitter_whose_chair_was_not_detected_gets_a_seat_box(model):
 def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(result, model):
     """The bundled sitter fitted crouching and sitting: a crouching winner whose sitting start
     scored within ``sit_switch_ratio`` gives way to it (the chair is under its seat), the scene
-    starts again from it and result.json says so; 6 % behind, or with the test off, it does not."""
+    starts again from it and result.json says so; 16 % behind, or with the test off, it does not."""
     from holoscene.fit_body import BodyFitResult, fit_people
     from holoscene.fit_joint import seated_alternative
     from holoscene.reconstruct import _scene_state
@@ -475,7 +475,7 @@ def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(
 
     state = _scene_state(detections, winner(0.03), model, FAST, ())[0]
     assert seated_alternative(winner(0.03), model, state, FAST.joint) is sitting
-    assert seated_alternative(winner(0.06), model, state, FAST.joint) is None
+    assert seated_alternative(winner(0.16), model, state, FAST.joint) is None
     assert seated_alternative(winner(0.03), model, state, replace(FAST.joint, sit_switch_ratio=0.0)) is None
     assert seated_alternative(sitting, model, state, FAST.joint) is None  # a sitting winner stays
     empty = _scene_state(replace(detections, objects=()), winner(0.03), model, FAST, ())[0]
@@ -488,7 +488,7 @@ def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(
     np.testing.assert_allclose(rec.bodies_stage1[0].vertices, sitting.vertices, atol=1e-5)
     assert result_json(rec)["stage2"]["pose_from_scene"] == "sitting"
     kept = reconstruct(detections, model, replace(FAST, joint=joint),
-                       body_result=BodyFitResult((winner(0.06),), FAST.body, 0.0))
+                       body_result=BodyFitResult((winner(0.16),), FAST.body, 0.0))
     assert kept.stage2_log["pose_from_scene"] is None and kept.stage2_log["support"] == "feet"
 
 
