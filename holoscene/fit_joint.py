@@ -477,11 +477,8 @@ def _support(mode: str, seat_distance_m: float, seat_height_m: float, config: Jo
 def sittable(state: SceneState) -> torch.Tensor:
     """(O,) bool: which of the scene's objects can carry a sitter, by their templates' category
     (``Category.supports_sitting``; the generic box counts: an inferred seat is one)."""
-    flags = []
-    for template in state.templates:
-        category = CATEGORIES.get(template.name.split("/")[0])
-        flags.append(category is None or category.name == GENERIC or category.supports_sitting)
-    return torch.tensor(flags, dtype=torch.bool)
+    return torch.tensor([t.category == GENERIC or CATEGORIES[t.category].supports_sitting for t in state.templates],
+                        dtype=torch.bool)
 
 
 def seat_under(seat_world: torch.Tensor, state: SceneState, config: JointFitConfig,
