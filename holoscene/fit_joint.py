@@ -541,6 +541,19 @@ def _seat_region_world(fit: PersonFit, model: BodyModel, state: SceneState) -> t
     return torch.as_tensor(fit.vertices[ids], dtype=torch.float32) @ rot.T
 
 
+def _near_starts(fit: PersonFit, ratio: float, sitting: bool):
+    """(start, its loss, the winner's loss) for each of ``fit.others``, in order, whose pose sits
+    (``sitting``) or does not, and whose Stage I loss is within ``ratio`` of the winner's."""
+    def loss_of(start: PersonFit, missing: float) -> float:
+        return fit.start_losses.get(start.mode + ("+flipped" if start.flipped else ""), missing)
+
+    best = loss_of(fit, math.nan)
+    for other in fit.others:
+        loss = loss_of(other, math.inf)
+        if other.mode.startswith("sitting") == sitting and loss <= best * (1.0 + ratio):
+            yield other, loss, best
+
+
 def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, config: JointFitConfig) -> PersonFit | None:
     """A sitting start of ``fit`` to take instead of its winning pose, or None.
 
@@ -551,11 +564,7 @@ def seated_alternative(fit: PersonFit, model: BodyModel, state: SceneState, conf
     (:func:`seat_under`, :func:`support_kind`), is returned; 0 turns the test off."""
     if config.sit_switch_ratio <= 0.0 or fit.mode.startswith("sitting"):
         return None
-    best = fit.start_losses.get(fit.mode + ("+flipped" if fit.flipped else ""), math.nan)
-    for other in fit.others:
-        loss = fit.start_losses.get(other.mode + ("+flipped" if other.flipped else ""), math.inf)
-        if not other.mode.startswith("sitting") or not loss <= best * (1.0 + config.sit_switch_ratio):
-            continue
+    for other, loss, best in _near_starts(fit, config.sit_switch_ratio, sitting=True):
         _, dist, height = seat_under(_seat_region_world(other, model, state), state, config)
         if _support(other.mode, dist, height, config) == "seat":
             logger.info("the person sits: the %s start (loss %.1f) over the %s one (%.1f), a seat under it",
@@ -590,13 +599,10 @@ def standing_alternative(fit: PersonFit, model: BodyModel, state: SceneState, co
     _, dist, height = seat_under(seat, state, config, among=detected)
     if _support(fit.mode, dist, height, config) != "seat":
         return None
-    best = fit.start_losses.get(fit.mode + ("+flipped" if fit.flipped else ""), math.nan)
-    for other in fit.others:
-        loss = fit.start_losses.get(other.mode + ("+flipped" if other.flipped else ""), math.inf)
-        if not other.mode.startswith("sitting") and loss <= best * (1.0 + config.stand_switch_ratio):
-            logger.info("the person does not sit: the %s start (loss %.1f) over the %s one (%.1f), which rests "
-                        "on no seat", other.mode, loss, fit.mode, best)
-            return other
+    for other, loss, best in _near_starts(fit, config.stand_switch_ratio, sitting=False):
+        logger.info("the person does not sit: the %s start (loss %.1f) over the %s one (%.1f), which rests "
+                    "on no seat", other.mode, loss, fit.mode, best)
+        return other
     return None
 
 

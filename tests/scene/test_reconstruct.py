@@ -455,6 +455,18 @@ def test_a_sitter_whose_chair_was_not_detected_gets_a_seat_box(model):
     assert off.stage2_log["support"] == "feet"
 
 
+def _winner_with(winner, runner_up):
+    """f(behind): ``winner`` at loss 100 with ``runner_up`` its only other start, ``behind`` (a
+    fraction) worse."""
+    def key(fit):
+        return fit.mode + ("+flipped" if fit.flipped else "")
+
+    def make(behind: float):
+        return replace(winner, start_losses={key(winner): 100.0, key(runner_up): 100.0 * (1 + behind)},
+                       others=(runner_up,))
+    return make
+
+
 def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(result, model):
     """The bundled sitter fitted crouching and sitting: a crouching winner whose sitting start
     scored within ``sit_switch_ratio`` gives way to it (the chair is under its seat), the scene
@@ -467,11 +479,7 @@ def test_a_near_sitting_start_with_a_chair_under_it_replaces_a_crouching_winner(
     sitting = fit_people(detections, model, FAST.body).people[0]
     crouching = fit_people(detections, model, replace(FAST.body, modes=("crouching",))).people[0]
     assert sitting.mode == "sitting" and crouching.mode == "crouching"
-    key = "sitting+flipped" if sitting.flipped else "sitting"
-    ckey = "crouching+flipped" if crouching.flipped else "crouching"
-
-    def winner(behind: float):
-        return replace(crouching, start_losses={ckey: 100.0, key: 100.0 * (1 + behind)}, others=(sitting,))
+    winner = _winner_with(crouching, sitting)
 
     state = _scene_state(detections, winner(0.03), model, FAST, ())[0]
     assert seated_alternative(winner(0.03), model, state, FAST.joint) is sitting
@@ -497,9 +505,8 @@ def test_a_sitting_winner_on_a_table_gives_way_to_a_near_standing_start(result, 
     so the sitting winner rests on no seat, and a standing start within ``stand_switch_ratio``
     replaces it (6 % behind, with the test off or with the chair named a chair, it does not);
     the sitter still rests on the table when any object may be a seat."""
-    from holoscene.camera import world_from_cam
     from holoscene.fit_body import BodyFitResult, fit_people
-    from holoscene.fit_joint import seat_under, sittable, standing_alternative
+    from holoscene.fit_joint import _seat_region_world, seat_under, sittable, standing_alternative
     from holoscene.reconstruct import _scene_state
 
     detections = result[0]
@@ -508,17 +515,11 @@ def test_a_sitting_winner_on_a_table_gives_way_to_a_near_standing_start(result, 
     sitting = fit_people(detections, model, FAST.body).people[0]
     standing = fit_people(detections, model, replace(FAST.body, modes=("standing",))).people[0]
     assert sitting.mode == "sitting" and standing.mode == "standing"
-    key = "sitting+flipped" if sitting.flipped else "sitting"
-    skey = "standing+flipped" if standing.flipped else "standing"
-
-    def winner(behind: float):
-        return replace(sitting, start_losses={key: 100.0, skey: 100.0 * (1 + behind)}, others=(standing,))
+    winner = _winner_with(sitting, standing)
 
     state = _scene_state(on_table, winner(0.03), model, FAST, ())[0]
     assert not bool(sittable(state).any())  # a desk and two tables
-    rot = world_from_cam(state.pitch.detach(), state.roll.detach()).to(torch.float32)
-    ids = torch.cat([model.region_vertex_ids("seat"), model.region_vertex_ids("thighs_back")]).numpy()
-    seat = torch.as_tensor(sitting.vertices[ids], dtype=torch.float32) @ rot.T
+    seat = _seat_region_world(sitting, model, state)
     assert seat_under(seat, state, FAST.joint)[0] is None
     any_object = replace(FAST.joint, seats_only=False)
     table, dist, _ = seat_under(seat, state, any_object)
